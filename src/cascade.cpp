@@ -532,6 +532,8 @@ void substeps(nb::handle model_h, nb::handle data_h, nb::handle constraints_h,
 
 }  // namespace
 
+void register_ik(nb::module_ &m);  // src/ik.cpp
+
 NB_MODULE(_cascade, mod) {
   mod.doc() =
       "The master-helper cascade in one compiled call per control step, and the closed "
@@ -578,4 +580,5 @@ NB_MODULE(_cascade, mod) {
           nb::arg("tau"), nb::arg("dt"), nb::arg("n"), nb::arg("q_out").noconvert(),
           nb::arg("v_out").noconvert(), nb::arg("lambda_mean").noconvert(),
           "The closed chain's sub-steps for one control period (see Simulator.run).");
+  register_ik(mod);
 }

@@ -8,9 +8,18 @@ import pinocchio as pin
 from ..errors import IKError
 from ..model.arm import Arm
 
+#: :func:`solve_ik`'s defaults, which the planner uses (Python and compiled alike):
+#: stop below this task-row error ``|log6(T^-1 T_d)|`` ...
+TOL = 1e-13
+#: ... or after this many iterations; Levenberg–Marquardt damping (squared) ...
+MAX_ITER = 200
+DAMPING = 1e-10
+#: ... and the largest joint step per iteration [rad].
+MAX_STEP = 0.2
 
-def solve_ik(arm: Arm, target: pin.SE3, q0: np.ndarray, *, tol: float = 1e-13,
-             max_iter: int = 200, damping: float = 1e-10, max_step: float = 0.2,
+
+def solve_ik(arm: Arm, target: pin.SE3, q0: np.ndarray, *, tol: float = TOL,
+             max_iter: int = MAX_ITER, damping: float = DAMPING, max_step: float = MAX_STEP,
              posture: np.ndarray | None = None, time: float = 0.0) -> np.ndarray:
     """Damped Newton inverse kinematics of the tool frame.
 
@@ -36,7 +45,7 @@ def solve_ik(arm: Arm, target: pin.SE3, q0: np.ndarray, *, tol: float = 1e-13,
     q = np.array(q0, dtype=float)
     posture = q.copy() if posture is None else np.asarray(posture, dtype=float)
     # Stay within the URDF's joint position limits (absent ones are +-inf or huge).
-    lower, upper = _position_limits(model)
+    lower, upper = position_limits(model)
     err_norm = np.inf
     for _ in range(max_iter):
         pin.framesForwardKinematics(model, data, q)
@@ -60,7 +69,9 @@ def solve_ik(arm: Arm, target: pin.SE3, q0: np.ndarray, *, tol: float = 1e-13,
     raise IKError(arm.name, time, err_norm)
 
 
-def _position_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
+def position_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
+    """The joint position limits IK keeps to, shape (nq,) each: the URDF's, with
+    absent ones (equal, crossed, or beyond 1e6) as -inf / +inf."""
     lower = np.array(model.lowerPositionLimit, dtype=float)
     upper = np.array(model.upperPositionLimit, dtype=float)
     unset = ~(lower < upper) | (np.abs(lower) > 1e6) | (np.abs(upper) > 1e6)

@@ -8,19 +8,36 @@ Each arm's joint reference follows from the chains (master-helper.md):
 
 with ``J_i^+`` the inverse of the task rows of the LOCAL tool Jacobian (the
 pseudo-inverse plus a null-space posture term for redundant arms).
+
+:func:`plan` runs each arm's path in one compiled call (``_cascade.plan_arm``,
+src/ik.cpp); ``plan(..., compiled=False)`` is the readable Python it follows,
+to round-off. Within :func:`plan_once` (a sweep's points, ``capacity``) each
+arm's reference is planned once per process for what it depends on
+(:func:`arm_key`, :func:`trajectory_key`) and reused.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import hashlib
+import threading
+from collections import OrderedDict
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import IKError
+from ..model.arm import Arm
 from ..model.team import Team
-from .ik import solve_ik
+from ..native import _cascade
+from .ik import DAMPING, MAX_ITER, MAX_STEP, TOL, position_limits, solve_ik
 from .trajectories import Trajectory
+
+#: Above this condition number of the task Jacobian, :func:`joint_rates` damps.
+MAX_CONDITION = 1e6
 
 
 @dataclass
@@ -50,7 +67,8 @@ class Reference:
         return self.q[i][k], self.v[i][k], self.a[i][k]
 
 
-def joint_rates(J: np.ndarray, task: np.ndarray, max_condition: float = 1e6) -> np.ndarray:
+def joint_rates(J: np.ndarray, task: np.ndarray,
+                max_condition: float = MAX_CONDITION) -> np.ndarray:
     """Least-norm joint vector ``x`` with ``J x = task``, damped near singularity.
 
     Args:
@@ -65,7 +83,8 @@ def joint_rates(J: np.ndarray, task: np.ndarray, max_condition: float = 1e6) -> 
 
 
 def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
-         max_joint_step: float = 0.5, posture_gain: float = 1.0) -> Reference:
+         max_joint_step: float = 0.5, posture_gain: float = 1.0,
+         compiled: bool = True) -> Reference:
     """Each arm's joint reference along the trajectory (IK warm-started sample to sample).
 
     Redundant arms (more joints than task rows) use the pseudo-inverse and hold
@@ -81,50 +100,247 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
         max_joint_step: A larger change of any joint between two samples [rad]
             is reported as an IK branch jump.
         posture_gain: Null-space posture gain [1/s] for redundant arms.
+        compiled: Each arm's path in one compiled call (src/ik.cpp); False runs
+            the Python below (:func:`solve_ik` per sample), which it equals to
+            round-off.
 
     Returns:
-        The sampled :class:`Reference`.
+        The sampled :class:`Reference`. Within :func:`plan_once`, arms whose
+        reference is cached are not planned again (the returned arrays are
+        copies either way).
 
     Raises:
         IKError: a target is out of reach, or the solution jumps branch.
     """
-    times = np.asarray(times, dtype=float)
-    samples = [trajectory.sample(float(t)) for t in times]
-    poses = [s[0] for s in samples]
-    twists = np.array([s[1] for s in samples])
-    accs = np.array([s[2] for s in samples])
+    times = np.array(times, dtype=float).reshape(-1)
+    cache = _ACTIVE.get()
+    settings = (float(max_joint_step), float(posture_gain), bool(compiled))
+    path_key = trajectory_key(trajectory, times) if cache is not None else None
+    samples = cache.get(("path", path_key)) if cache is not None else None
+    if samples is None:
+        samples = _sample(trajectory, times)
+        if cache is not None:
+            cache.put(("path", path_key), samples)
+    poses, twists, accs = samples
     qs, vs, as_ = [], [], []
-    for i, arm in enumerate(team.arms):
-        grasp, rows = team.grasps[i], arm.task_rows
-        redundant = arm.nv > len(rows)
-        q_prev, null_rate = arm.ik_seed, np.zeros(arm.nv)
-        Q = np.empty((len(times), arm.nq))
-        V = np.empty((len(times), arm.nv))
-        A = np.empty((len(times), arm.nv))
-        for k, t in enumerate(times):
-            guess = q_prev
-            if k and redundant:
-                guess = pin.integrate(arm.model, q_prev, (t - times[k - 1]) * null_rate)
-            q = solve_ik(arm, poses[k] * grasp, guess, posture=arm.ik_seed, time=float(t))
-            jump = float(np.max(np.abs(pin.difference(arm.model, q_prev, q)))) if k else 0.0
-            if jump > max_joint_step:
-                raise IKError(arm.name, float(t), 0.0,
-                              f"a joint jumped {jump:.3g} rad since the last sample (another "
-                              "IK branch or a singularity); sample more finely or check ik_seed")
-            J = arm.tool_jacobian(q)[rows]
-            nu_tool = grasp.actInv(pin.Motion(twists[k])).vector
-            a_tool = grasp.actInv(pin.Motion(accs[k])).vector
-            v = joint_rates(J, nu_tool[rows])
-            if redundant:
-                N = np.eye(arm.nv) - np.linalg.pinv(J) @ J
-                null_rate = N @ (-posture_gain * pin.difference(arm.model, arm.ik_seed, q))
-                v = v + null_rate
-            a = joint_rates(J, (a_tool - arm.tool_drift(q, v))[rows])
-            if redundant:
-                a = a + N @ (-posture_gain * v)
-            Q[k], V[k], A[k] = q, v, a
-            q_prev = q
+    for arm, grasp in zip(team.arms, team.grasps):
+        key = ("arm", arm_key(arm, grasp), path_key, settings) if cache is not None else None
+        planned = cache.get(key) if cache is not None else None
+        if planned is None:
+            if compiled:
+                planned = _plan_arm_compiled(arm, grasp, times, poses, twists, accs,
+                                             max_joint_step, posture_gain)
+            else:
+                planned = _plan_arm_python(arm, grasp, times, poses, twists, accs,
+                                           max_joint_step, posture_gain)
+            if cache is not None:
+                cache.put(key, planned)
+        Q, V, A = (x.copy() for x in planned)
         qs.append(Q)
         vs.append(V)
         as_.append(A)
-    return Reference(times, poses, twists, accs, qs, vs, as_)
+    return Reference(times, [pin.SE3(p) for p in poses], twists.copy(), accs.copy(),
+                     qs, vs, as_)
+
+
+def _sample(trajectory: Trajectory, times: np.ndarray
+            ) -> tuple[list, np.ndarray, np.ndarray]:
+    """The trajectory at ``times``: poses (list of pin.SE3), twists and accelerations
+    in O, shape (N, 6) each."""
+    samples = [trajectory.sample(float(t)) for t in times]
+    poses = [s[0] for s in samples]
+    twists = np.array([s[1] for s in samples], dtype=float).reshape(len(times), 6)
+    accs = np.array([s[2] for s in samples], dtype=float).reshape(len(times), 6)
+    return poses, twists, accs
+
+
+def _jump_error(arm: Arm, t: float, jump: float) -> IKError:
+    return IKError(arm.name, t, 0.0,
+                   f"a joint jumped {jump:.3g} rad since the last sample (another "
+                   "IK branch or a singularity); sample more finely or check ik_seed")
+
+
+def _plan_arm_python(arm: Arm, grasp: pin.SE3, times: np.ndarray, poses: list,
+                     twists: np.ndarray, accs: np.ndarray, max_joint_step: float,
+                     posture_gain: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One arm's ``(q_d, v_d, a_d)``, shapes (N, nq), (N, nv), (N, nv): the specification
+    of ``_cascade.plan_arm``."""
+    rows = arm.task_rows
+    redundant = arm.nv > len(rows)
+    q_prev, null_rate = arm.ik_seed, np.zeros(arm.nv)
+    Q = np.empty((len(times), arm.nq))
+    V = np.empty((len(times), arm.nv))
+    A = np.empty((len(times), arm.nv))
+    for k, t in enumerate(times):
+        guess = q_prev
+        if k and redundant:
+            guess = pin.integrate(arm.model, q_prev, (t - times[k - 1]) * null_rate)
+        q = solve_ik(arm, poses[k] * grasp, guess, posture=arm.ik_seed, time=float(t))
+        jump = float(np.max(np.abs(pin.difference(arm.model, q_prev, q)))) if k else 0.0
+        if jump > max_joint_step:
+            raise _jump_error(arm, float(t), jump)
+        J = arm.tool_jacobian(q)[rows]
+        nu_tool = grasp.actInv(pin.Motion(twists[k])).vector
+        a_tool = grasp.actInv(pin.Motion(accs[k])).vector
+        v = joint_rates(J, nu_tool[rows])
+        if redundant:
+            N = np.eye(arm.nv) - np.linalg.pinv(J) @ J
+            null_rate = N @ (-posture_gain * pin.difference(arm.model, arm.ik_seed, q))
+            v = v + null_rate
+        a = joint_rates(J, (a_tool - arm.tool_drift(q, v))[rows])
+        if redundant:
+            a = a + N @ (-posture_gain * v)
+        Q[k], V[k], A[k] = q, v, a
+        q_prev = q
+    return Q, V, A
+
+
+def _plan_arm_compiled(arm: Arm, grasp: pin.SE3, times: np.ndarray, poses: list,
+                       twists: np.ndarray, accs: np.ndarray, max_joint_step: float,
+                       posture_gain: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_plan_arm_python` in one call of ``_cascade.plan_arm`` (src/ik.cpp)."""
+    n = len(times)
+    Q, V, A = np.empty((n, arm.nq)), np.empty((n, arm.nv)), np.empty((n, arm.nv))
+    rotations = np.array([p.rotation for p in poses], dtype=float).reshape(n, 3, 3)
+    translations = np.array([p.translation for p in poses], dtype=float).reshape(n, 3)
+    lower, upper = position_limits(arm.model)
+    status, k, value = _cascade.plan_arm(
+        arm.model, arm.tool_frame_id, np.asarray(arm.task_rows, dtype=np.int64),
+        np.ascontiguousarray(grasp.homogeneous), rotations, translations,
+        np.ascontiguousarray(twists), np.ascontiguousarray(accs), times,
+        np.ascontiguousarray(arm.ik_seed, dtype=float), lower, upper, TOL, MAX_ITER, DAMPING,
+        MAX_STEP, float(max_joint_step), float(posture_gain), MAX_CONDITION, Q, V, A)
+    if status == _cascade.PLAN_NO_CONVERGENCE:
+        raise IKError(arm.name, float(times[k]), float(value))
+    if status == _cascade.PLAN_JUMP:
+        raise _jump_error(arm, float(times[k]), float(value))
+    return Q, V, A
+
+
+# ------------------------------------------------------------- plan once
+class PlanCache:
+    """Planned arm references (and sampled paths) by what they depend on, least
+    recently used dropped beyond ``size`` entries; safe to share between threads.
+
+    Args:
+        size: Entries kept (one per arm reference or sampled path).
+
+    Attributes:
+        hits, misses: Lookups that found / did not find an entry.
+    """
+
+    def __init__(self, size: int = 32):
+        self.size = int(size)
+        self.hits = self.misses = 0
+        self._entries: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: tuple):
+        """The entry under ``key``, or None."""
+        with self._lock:
+            if key in self._entries:
+                self._entries.move_to_end(key)
+                self.hits += 1
+                return self._entries[key]
+            self.misses += 1
+            return None
+
+    def put(self, key: tuple, value) -> None:
+        """Keep ``value`` under ``key`` (read-only from then on)."""
+        with self._lock:
+            self._entries[key] = value
+            self._entries.move_to_end(key)
+            while len(self._entries) > self.size:
+                self._entries.popitem(last=False)
+
+    def clear(self) -> None:
+        """Forget every entry (and the counts)."""
+        with self._lock:
+            self._entries.clear()
+            self.hits = self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
+#: The process's cache that :func:`plan_once` switches on by default.
+PLANS = PlanCache()
+_ACTIVE: contextvars.ContextVar[PlanCache | None] = contextvars.ContextVar(
+    "masterhelper_plan_cache", default=None)
+
+
+@contextlib.contextmanager
+def plan_once(cache: PlanCache | None = None) -> Iterator[PlanCache]:
+    """Within this block, :func:`plan` reuses each arm's reference planned before
+    (in this block or an earlier one on the same cache) for the same
+    :func:`arm_key`, :func:`trajectory_key` and settings.
+
+    Args:
+        cache: The cache to use; the process's :data:`PLANS` if None.
+
+    Yields:
+        The cache.
+    """
+    cache = PLANS if cache is None else cache
+    token = _ACTIVE.set(cache)
+    try:
+        yield cache
+    finally:
+        _ACTIVE.reset(token)
+
+
+def arm_key(arm: Arm, grasp: pin.SE3) -> str:
+    """What an arm's planned reference depends on, as a digest: its whole model
+    (kinematics, position limits; Pinocchio's serialisation), tool frame, task
+    rows, IK seed and grasp. Not its torque limits, its name or the payload."""
+    h = hashlib.sha256(arm.model.saveToString().encode())
+    h.update(np.int64(arm.tool_frame_id).tobytes())
+    for arr in (np.asarray(arm.task_rows, dtype=np.int64), np.asarray(arm.ik_seed, dtype=float),
+                np.asarray(grasp.homogeneous, dtype=float)):
+        h.update(repr(arr.shape).encode())
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return h.hexdigest()
+
+
+def trajectory_key(trajectory: Trajectory, times: np.ndarray) -> str:
+    """What the sampled path depends on, as a digest: the sample times, and the
+    trajectory's class and attributes (numbers, strings, arrays, placements,
+    motions and sequences of them); a trajectory with other attributes is keyed
+    by its samples at ``times``."""
+    h = hashlib.sha256()
+    _digest(h, np.asarray(times, dtype=float))
+    cls = type(trajectory)
+    h.update(f"{cls.__module__}.{cls.__qualname__}".encode())
+    try:
+        attributes = sorted(vars(trajectory).items())
+        for name, value in attributes:
+            h.update(name.encode())
+            _digest(h, value)
+    except (TypeError, _Unkeyable):
+        h = hashlib.sha256(b"samples")
+        poses, twists, accs = _sample(trajectory, np.asarray(times, dtype=float))
+        for arr in [np.asarray(times, dtype=float), twists, accs] + [p.homogeneous for p in poses]:
+            _digest(h, arr)
+    return h.hexdigest()
+
+
+class _Unkeyable(Exception):
+    """An attribute :func:`trajectory_key` cannot digest."""
+
+
+def _digest(h, value) -> None:
+    if value is None or isinstance(value, (bool, int, float, str)):
+        h.update(f"{type(value).__name__}:{value!r};".encode())
+    elif isinstance(value, np.ndarray):
+        h.update(f"{value.dtype.str}{value.shape};".encode())
+        h.update(np.ascontiguousarray(value).tobytes())
+    elif isinstance(value, pin.SE3):
+        _digest(h, np.asarray(value.homogeneous, dtype=float))
+    elif isinstance(value, pin.Motion):
+        _digest(h, np.asarray(value.vector, dtype=float))
+    elif isinstance(value, (tuple, list)):
+        h.update(f"{type(value).__name__}[{len(value)}];".encode())
+        for item in value:
+            _digest(h, item)
+    else:
+        raise _Unkeyable(type(value).__name__)

@@ -1,0 +1,149 @@
+"""The compiled planner (src/ik.cpp) against its Python specification, and plan once."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from masterhelper.app import scenario
+from masterhelper.errors import IKError
+from masterhelper.motion import PlanCache, Sinusoid, plan, plan_once
+from masterhelper.motion.planning import arm_key, trajectory_key
+
+ROOT = Path(__file__).resolve().parents[1]
+BUNDLED = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))
+#: Every STRIDE-th control instant of the first SPAN seconds: a short path with the
+#: run's spacing, then a coarser stretch (warm starts from farther away).
+SPAN, STRIDE = 0.05, 20
+TOL = 1e-10
+
+
+def _times(sc) -> np.ndarray:
+    t = sc.sample_times()
+    return np.concatenate([t[t < SPAN], t[t >= SPAN][::STRIDE]])
+
+
+def _sample_diffs(a, b) -> np.ndarray:
+    """Per sample, the largest absolute difference, shape (N,)."""
+    return np.abs(np.asarray(a) - np.asarray(b)).reshape(len(a), -1).max(axis=1)
+
+
+@pytest.fixture(scope="module", params=BUNDLED)
+def planned(request):
+    sc = scenario.load(ROOT / "scenarios" / f"{request.param}.toml")
+    times = _times(sc)
+    return sc, plan(sc.team, sc.trajectory, times), plan(sc.team, sc.trajectory, times,
+                                                           compiled=False)
+
+
+def test_compiled_plan_equals_the_python_one(planned):
+    """q, v, a of every arm and the object's poses, twists, accelerations, at every
+    sample, to 1e-10; for a redundant arm (more joints than task rows), except at
+    isolated samples where the two IKs' stopping test |err| < 1e-13 falls the other
+    way in round-off: there one more iteration moves the spare freedom by one
+    null-space posture step, and the difference decays again within a few samples."""
+    sc, compiled, python = planned
+    np.testing.assert_array_equal(compiled.times, python.times)
+    for a, b in zip(compiled.object_poses, python.object_poses):
+        np.testing.assert_allclose(a.homogeneous, b.homogeneous, rtol=0, atol=TOL)
+    np.testing.assert_allclose(compiled.object_twists, python.object_twists, rtol=0, atol=TOL)
+    np.testing.assert_allclose(compiled.object_accelerations, python.object_accelerations,
+                               rtol=0, atol=TOL)
+    for i, arm in enumerate(sc.team.arms):
+        diff = np.max([_sample_diffs(getattr(compiled, x)[i], getattr(python, x)[i])
+                       for x in ("q", "v", "a")], axis=0)
+        if arm.nv == len(arm.task_rows):
+            assert diff.max() <= TOL, (arm.name, diff.max())
+            continue
+        off = np.flatnonzero(diff > TOL)
+        assert len(off) <= max(2, len(diff) // 100), (arm.name, off)
+        assert diff.max() < 1e-5, (arm.name, diff.max())
+        for k in off:  # isolated: back within 1e-10 a few samples later
+            assert np.any(diff[k + 1:k + 20] <= TOL) or k + 1 == len(diff), (arm.name, k)
+
+
+def test_compiled_plan_tracks_the_grasps(planned):
+    """The compiled q_d puts each tool on its grasp (not only equal to the Python)."""
+    sc, compiled, _ = planned
+    for i, arm in enumerate(sc.team.arms):
+        for k in (0, len(compiled.times) // 2, len(compiled.times) - 1):
+            target = compiled.object_poses[k] * sc.team.grasps[i]
+            err = pin.log6(arm.tool_placement(compiled.q[i][k]).actInv(target)).vector
+            assert np.linalg.norm(err[arm.task_rows]) < 1e-12
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_out_of_reach_raises_the_same_ik_error(ur5_pair, compiled):
+    """The path leaves the workspace: the same arm, time and residual from both planners."""
+    sc = ur5_pair
+    center = sc.trajectory.sample(0.0)[0]
+    far = Sinusoid(center, [3.0, 0.0, 0.0], np.pi / 2, 0.0, 1.0)
+    times = np.arange(0.0, 1.0, 0.01)
+    with pytest.raises(IKError) as exc:
+        plan(sc.team, far, times, compiled=compiled)
+    with pytest.raises(IKError) as ref:
+        plan(sc.team, far, times, compiled=False)
+    assert exc.value.arm == ref.value.arm == sc.team.arms[0].name
+    assert exc.value.time == ref.value.time > 0.0
+    assert exc.value.residual == pytest.approx(ref.value.residual, rel=1e-6)
+    assert exc.value.residual > 1e-3
+    assert str(exc.value).split("residual")[0] == str(ref.value).split("residual")[0]
+    assert "workspace" in str(exc.value)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_branch_jump_raises_the_same_ik_error(paper, compiled):
+    sc = paper
+    times = np.arange(0.0, 1.0, 0.05)
+    with pytest.raises(IKError) as exc:
+        plan(sc.team, sc.trajectory, times, max_joint_step=1e-3, compiled=compiled)
+    with pytest.raises(IKError) as ref:
+        plan(sc.team, sc.trajectory, times, max_joint_step=1e-3, compiled=False)
+    assert str(exc.value) == str(ref.value)
+    assert (exc.value.arm, exc.value.time, exc.value.residual) == \
+        (ref.value.arm, ref.value.time, 0.0)
+    assert "jumped" in str(exc.value)
+
+
+def test_plan_once_reuses_each_arms_reference(paper):
+    sc = paper
+    times = np.arange(0.0, 0.3, 0.01)
+    cache = PlanCache()
+    with plan_once(cache):
+        first = plan(sc.team, sc.trajectory, times)
+        assert (cache.hits, cache.misses) == (0, 1 + sc.team.m)  # the path, then each arm
+        first.q[0][:] = np.nan  # the caller's copy: the cache keeps its own
+        again = plan(sc.team, sc.trajectory, times)
+        assert (cache.hits, cache.misses) == (1 + sc.team.m, 1 + sc.team.m)
+    fresh = plan(sc.team, sc.trajectory, times)
+    for x in ("q", "v", "a"):
+        for i in range(sc.team.m):
+            np.testing.assert_array_equal(getattr(again, x)[i], getattr(fresh, x)[i])
+    # Outside the block nothing is cached; another sample grid is another path.
+    assert cache.hits == 1 + sc.team.m
+    with plan_once(cache):
+        plan(sc.team, sc.trajectory, times[:-1])
+    assert cache.hits == 1 + sc.team.m
+
+
+def test_what_the_reference_depends_on():
+    """The keys ignore what planning ignores (payload, torque limits, the plant) and
+    see what it reads (IK seed, grasps, trajectory, times)."""
+    path = ROOT / "scenarios" / "paper_planar.toml"
+    base = scenario.load(path)
+    heavier = scenario.load(path, {"payload.mass": 9.0, "plant.link_mass_scale": 1.2})
+    times = np.arange(0.0, 0.2, 0.01)
+    for arm, grasp, other, other_grasp in zip(base.team.arms, base.team.grasps,
+                                              heavier.team.arms, heavier.team.grasps):
+        assert arm_key(arm, grasp) == arm_key(other, other_grasp)
+    arm, grasp = base.team.arms[0], base.team.grasps[0]
+    moved = pin.SE3(grasp.rotation, grasp.translation + np.array([1e-9, 0.0, 0.0]))
+    assert arm_key(arm, moved) != arm_key(arm, grasp)
+    assert arm_key(arm, grasp) != arm_key(base.team.arms[1], grasp)
+    assert trajectory_key(base.trajectory, times) == trajectory_key(heavier.trajectory, times)
+    assert trajectory_key(base.trajectory, times) != trajectory_key(base.trajectory, times[1:])
+    later = scenario.load(path, {"trajectory.t0": 1.01})
+    assert trajectory_key(later.trajectory, times) != trajectory_key(base.trajectory, times)
