@@ -147,3 +147,24 @@ def test_what_the_reference_depends_on():
     assert trajectory_key(base.trajectory, times) != trajectory_key(base.trajectory, times[1:])
     later = scenario.load(path, {"trajectory.t0": 1.01})
     assert trajectory_key(later.trajectory, times) != trajectory_key(base.trajectory, times)
+
+
+def test_sweep_points_share_one_plan():
+    """Two sweep points that differ by the payload's mass plan the reference once, and
+    the point served from the cache summarises exactly as one planned afresh."""
+    from masterhelper.app.sweep import run_point
+    from masterhelper.motion.planning import PLANS
+
+    path = ROOT / "scenarios" / "paper_planar.toml"
+    short = {"simulation.duration": 0.02}
+    PLANS.clear()
+    light, heavy = (run_point(path, {**short, "payload.mass": m}, None) for m in (20.0, 40.0))
+    assert light["complete"] and heavy["complete"]
+    assert (PLANS.hits, PLANS.misses) == (3, 3)  # the path and two arms, once each
+    PLANS.clear()
+    fresh = run_point(path, {**short, "payload.mass": 40.0}, None)
+    assert PLANS.hits == 0
+    skip = ("wall_time_s", "wall_time_per_sim_s", "controller_seconds")
+    assert {k: v for k, v in heavy.items() if not k.startswith(skip)} == \
+        {k: v for k, v in fresh.items() if not k.startswith(skip)}
+    assert heavy != light

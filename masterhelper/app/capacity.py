@@ -78,7 +78,7 @@ from ..control.state import ReferenceSample, TeamState
 from ..errors import InfeasibleAllocation, MasterHelperError
 from ..model.payload import Payload
 from ..model.team import Team
-from ..motion.planning import Reference
+from ..motion.planning import Reference, plan_once
 from .outputs import check_writable, staged_dir, write_bytes, write_json
 from .scenario import Scenario
 
@@ -239,14 +239,18 @@ class Evaluator:
                 return bad
         return None
 
-    def margins(self, mass: float) -> tuple[Violation | None, np.ndarray]:
+    def margins(self, mass: float, stop_at_failure: bool = False
+                ) -> tuple[Violation | None, np.ndarray]:
         """Every instant at ``mass``: the first failure (None if all carried) and each
         arm's torque margin, ``min_j (limit_j - |L tau|_j) / limit_j``, shape (m, N)
-        (NaN for an arm without limits, or where the step failed)."""
+        (NaN for an arm without limits, or where the step failed; with
+        ``stop_at_failure``, also after the first failure, where it stops)."""
         ctrl = self.controller(mass)
         out = np.full((len(self.arms), len(self.times)), np.nan)
         first = None
         for k in range(len(self.times)):
+            if first is not None and stop_at_failure:
+                break
             try:
                 step = self.step(ctrl, k)
             except InfeasibleAllocation as exc:
@@ -426,7 +430,7 @@ def capacity(scenario: Scenario, ref: Reference, allocator: str,
             continue
         # lo must hold on every instant, not only on the sample.
         if margins:
-            bad, series = ev.margins(lo)
+            bad, series = ev.margins(lo, stop_at_failure=True)  # a failure: series unused
         else:
             bad, series = ev.check(lo, range(n)), None
         if bad is None:
@@ -609,7 +613,8 @@ def resolve_order(scenario: Scenario, ref: Reference | None = None
     if ref is None:
         from .runner import reference_for
 
-        ref = reference_for(scenario)
+        with plan_once():
+            ref = reference_for(scenario)
     found = best_order(scenario, ref)
     return reordered(scenario, found.best.order), found
 
@@ -679,7 +684,8 @@ def evaluate(scenario: Scenario, allocators: Sequence[str] | None = None, *,
     if ref is None:
         from .runner import reference_for
 
-        ref = reference_for(scenario)
+        with plan_once():
+            ref = reference_for(scenario)
     search = None
     if order == "auto" or getattr(scenario, "order_auto", False):
         search = best_order(scenario, ref, tolerance=tolerance)

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import MasterHelperError, close_matches
+from ..motion.planning import plan_once
 from .outputs import OutputError, check_writable, write_bytes, write_json
 
 #: Override that carries a point's seed (the plant keys of issue #7). Until a
@@ -347,7 +348,9 @@ def run_point(scenario: str | os.PathLike, overrides: dict, allocator: str | Non
     start = time.perf_counter()
     try:
         sc = load(scenario, overrides)
-        with tempfile.TemporaryDirectory(prefix="masterhelper-point-") as tmp:
+        # Points that share a reference (plant, allocator, payload keys) plan it once
+        # per worker process.
+        with tempfile.TemporaryDirectory(prefix="masterhelper-point-") as tmp, plan_once():
             summary = run(sc, Path(tmp) / "run", allocator, plots=False, replay=False).summary
     except MasterHelperError as exc:
         return {"allocator": allocator or "", "complete": False,
