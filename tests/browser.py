@@ -11,13 +11,14 @@ machine (software WebGL through SwiftShader, no network use).
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from masterhelper.app.replay_still import chromium_command, find_chromium
 
 SEEK_SCRIPT = """
 <script>
@@ -43,16 +44,9 @@ window.addEventListener("load", function () {
 MARK_COLOR = (0, 255, 0)
 MARK_SIZE = 6
 
-FLAGS = (
-    "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
-    "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--hide-scrollbars",
-)
-
-
 def chromium() -> str | None:
     """Path of the Chromium executable, or None if it is not installed."""
-    return shutil.which("chromium") or shutil.which("chromium-browser")
+    return find_chromium()
 
 
 def seekable_copy(page: Path, out: Path | None = None) -> Path:
@@ -69,7 +63,7 @@ def seekable_copy(page: Path, out: Path | None = None) -> Path:
 
 def screenshots(page: Path, times: Sequence[float], out_dir: Path, *,
                 size: tuple[int, int] = (1024, 768), budget_ms: int = 5000,
-                timeout: float = 60.0) -> list[Path]:
+                timeout: float = 90.0, inject: bool = True) -> list[Path]:
     """PNG screenshots of a replay page with its animation paused at each time.
 
     Args:
@@ -79,6 +73,8 @@ def screenshots(page: Path, times: Sequence[float], out_dir: Path, *,
         size: Window width and height [px].
         budget_ms: Chromium's virtual-time budget for loading and rendering.
         timeout: Wall-clock limit per screenshot [s].
+        inject: Add :data:`SEEK_SCRIPT` (and its mark); False opens the page itself
+            at ``#t=`` (a replay page pauses there by itself).
 
     Returns:
         The PNG paths, in the order of ``times``.
@@ -88,17 +84,15 @@ def screenshots(page: Path, times: Sequence[float], out_dir: Path, *,
         raise RuntimeError("chromium is not installed")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    seekable = seekable_copy(page, out_dir / "page.seek.html")
+    seekable = seekable_copy(page, out_dir / "page.seek.html") if inject else Path(page)
     jobs = []
     with tempfile.TemporaryDirectory() as profiles:
         for i, t in enumerate(times):
             png = out_dir / f"shot_{i}.png"
             png.unlink(missing_ok=True)
             profile = Path(profiles) / str(i)
-            args = [exe, *FLAGS, f"--user-data-dir={profile}",
-                    f"--window-size={size[0]},{size[1]}",
-                    f"--virtual-time-budget={budget_ms}", f"--screenshot={png}",
-                    f"{seekable.resolve().as_uri()}#t={t:g}"]
+            args = chromium_command(exe, f"{seekable.resolve().as_uri()}#t={t:.6g}", png,
+                                    profile, size=size, budget_ms=budget_ms)
             jobs.append((png, subprocess.Popen(args, stdout=subprocess.PIPE,
                                                stderr=subprocess.STDOUT)))
         for png, proc in jobs:

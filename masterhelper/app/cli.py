@@ -108,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "compare.json and compare.png")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-compare)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--replay", nargs="?", const="master-helper,master-only", metavar="A,B",
+                   help="also write compare_replay.html: these allocators' runs side by side "
+                   "on one timeline (default master-helper,master-only)")
 
     sub.add_parser("scenarios", help="list the bundled scenarios",
                    description="list the bundled scenarios")
@@ -119,6 +122,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default DIR/replay.html)")
     p.add_argument("--live", action="store_true",
                    help="stream to a meshcat server, print its URL, wait for Ctrl-C")
+    p.add_argument("--at", metavar="SECONDS", help="an instant of the run: print the "
+                   "page's link to it (FILE#t=SECONDS); with --png, the still's instant")
+    p.add_argument("--png", metavar="FILE", help="render the page paused at --at (default 0) "
+                   "to this PNG in headless Chromium (Debian package chromium)")
 
     p = sub.add_parser("demo", help="the paper's scenario: master-helper and master-only runs",
                        description="run the paper's Section 6 scenario with master-helper "
@@ -264,34 +271,34 @@ def cmd_demo(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from .outputs import check_writable, load_log
-    from .replay import play_live, write_replay_html
-    from .scenario import load
+    from .outputs import check_writable
+    from .replay import play_run_live, write_run_replay
+    from .replay_run import load_view, replay_duration, write_still
+    from .replay_still import instant_url, parse_instant
 
     run_dir = Path(args.run_dir)
-    html = Path(args.html) if args.html else run_dir / "replay.html"
-    if not args.live:
-        check_writable(html, folder=False)
-    meta, arrays = load_log(run_dir / "log.npz")
-    sc = load(meta["scenario_path"])
-    names = [a.name for a in sc.team.arms]
-    if names != meta["arms"]:
-        raise MasterHelperError(f"{run_dir}: the log's arms {meta['arms']} no longer match "
-                                f"the scenario's {names}")
-    qs = [arrays[f"{n}/q"] for n in names]
-    args_ = (sc.team.arms, sc.team.payload.shape, arrays["t"], qs, arrays["object_poses"])
+    html = Path(args.html) if args.html else None
+    for target in (html, Path(args.png) if args.png else None):
+        if target is not None and not args.live:
+            check_writable(target, folder=False)
+    view = load_view(run_dir)
+    at = None if args.at is None else parse_instant(args.at, replay_duration(view))
     if args.live:
         import time
 
-        url = play_live(*args_)
-        print(f"meshcat replay at {url} (Ctrl-C to stop)")
+        url = play_run_live([view])
+        print(f"meshcat replay at {url}{'' if at is None else f'#t={at:g}'} (Ctrl-C to stop)")
         try:
             while True:
                 time.sleep(1.0)
         except KeyboardInterrupt:
             return EXIT_OK
-    write_replay_html(html, *args_, title=sc.name)
-    print(f"wrote {html}")
+    if args.png:
+        png = write_still(view, 0.0 if at is None else at, args.png, html=html)
+        print(f"wrote {png}" + (f" and {html}" if html else ""))
+        return EXIT_OK
+    page = write_run_replay(html or run_dir / "replay.html", [view])
+    print(f"wrote {page}" + ("" if at is None else f"; this instant: {instant_url(page, at)}"))
     return EXIT_OK
 
 
@@ -301,9 +308,13 @@ def cmd_compare(args) -> int:
 
     sc = _load(args)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-compare"
+    replay = [n.strip() for n in args.replay.split(",")] if args.replay else None
+    for name in replay or ():
+        _check_allocator(name)
     check_writable(out)  # fail before every allocator has run
     with _on_trajectory(sc):
-        rows, files = compare(sc, out, progress=not getattr(args, "quiet", False))
+        rows, files = compare(sc, out, progress=not getattr(args, "quiet", False),
+                              replay=replay)
     print(format_table(rows))
     print(f"results in {out}/: " + ", ".join(f.name for f in files))
     return EXIT_OK

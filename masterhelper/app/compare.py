@@ -6,6 +6,7 @@ Each allocator drives the same closed chain along the same reference;
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ import numpy as np
 from ..control.allocator import allocator_names
 from .outputs import staged_dir, summarize, write_bytes, write_json
 from .progress import text_progress
+from .replay import RunView, write_run_replay
+from .replay_story import pad_run, run_arrays
 from .runner import reference_for, simulator_for
 from .scenario import Scenario
 
@@ -33,7 +36,8 @@ COLUMNS = [
 
 
 def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
-            progress: bool = True) -> tuple[list[dict], list[Path]]:
+            progress: bool = True, replay: Sequence[str] | None = None
+            ) -> tuple[list[dict], list[Path]]:
     """Run each allocator on the scenario; write compare.json and compare.png.
 
     Args:
@@ -41,6 +45,9 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
         out_dir: Folder for compare.json and compare.png (written whole).
         allocators: Names to run; every registered allocator if None.
         progress: Show a progress line per allocator.
+        replay: Allocators (two, say) whose runs also go side by side, on one
+            timeline, into ``compare_replay.html`` (:func:`side_by_side_views`);
+            each is run if ``allocators`` does not hold it.
 
     Returns:
         ``(rows, files)``: one dict per allocator (keys as in :data:`COLUMNS`),
@@ -48,10 +55,14 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
         ``status`` saying why; its numbers cover the time before the stop.
     """
     ref = reference_for(scenario)
-    rows = []
-    for name in allocators or allocator_names():
+    rows, logs = [], {}
+    names = list(allocators or allocator_names())
+    for name in names + [r for r in (replay or ()) if r not in names]:
         report = text_progress(f"{scenario.name} / {name}") if progress else None
         log = simulator_for(scenario, name).run(ref, progress=report)
+        logs[name] = log
+        if name not in names:
+            continue
         s = summarize(scenario=scenario.name, allocator=name, team=scenario.team, log=log,
                       control_dt=scenario.control_dt, sim_dt=scenario.sim_dt, wall_time_s=0.0,
                       squeeze_N=scenario.squeeze_N)
@@ -72,7 +83,21 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
         files.append(write_json(tmp / "compare.json", {"scenario": scenario.name,
                                                        "rows": rows}))
         files.append(_plot(rows, tmp / "compare.png", scenario.name))
+        if replay:
+            files.append(write_run_replay(tmp / "compare_replay.html",
+                                          side_by_side_views(scenario, {r: logs[r]
+                                                                        for r in replay})))
     return rows, [Path(out_dir) / f.name for f in files]
+
+
+def side_by_side_views(scenario: Scenario, logs: dict) -> list[RunView]:
+    """The runs (allocator name -> :class:`~masterhelper.sim.log.Log`) as replay views on
+    one timeline (a run that stopped early holds its last pose)."""
+    runs = {name: run_arrays(scenario.team, log) for name, log in logs.items()}
+    longest = max(runs.values(), key=lambda r: r.t.size).t
+    return [RunView(scenario.team, pad_run(run, longest), scenario.name, name,
+                    scenario.plant.engine, control_dt=scenario.control_dt)
+            for name, run in runs.items()]
 
 
 def _internal_columns(s: dict) -> dict:

@@ -205,7 +205,8 @@ def save_log(path: str | os.PathLike, log: Log, team: Team, *, scenario_path: st
 
     Keys: ``t``, per arm ``<name>/q``, ``/v``, ``/q_d``, ``/tau``, ``/applied``, ``/required``,
     ``/zero_payload``, ``/deficit``, ``/tau_limited``, ``/required_limited``,
-    ``/saturated``, and team-wide ``position_error``, ``orientation_error``,
+    ``/saturated``, ``/handed_on`` (the wrench the arm hands on, at the next tool),
+    and team-wide ``object_error`` (N, 6) (the pose error the two norms below come from), ``position_error``, ``orientation_error``,
     ``residual_position``, ``residual_orientation``, ``wrenches`` (N, m, dim),
     ``force_imbalance``, ``torque_imbalance`` (load sharing,
     :func:`masterhelper.sim.log.load_share_norms`),
@@ -217,7 +218,7 @@ def save_log(path: str | os.PathLike, log: Log, team: Team, *, scenario_path: st
     """
     arrays = {"t": log.t}
     per_arm = ("q", "v", "q_d", "tau", "applied", "required", "zero_payload", "deficit",
-               "tau_limited", "required_limited", "saturated")
+               "tau_limited", "required_limited", "saturated", "handed_on")
     for i, arm in enumerate(team.arms):
         for key in per_arm:
             if getattr(log, key):
@@ -227,6 +228,8 @@ def save_log(path: str | os.PathLike, log: Log, team: Team, *, scenario_path: st
                 "unmet", "object_poses"):
         arrays[key] = getattr(log, key)
     n = len(log.t)
+    if log.object_error is not None:
+        arrays["object_error"] = log.object_error
     for key in ("tensions", "squeeze"):
         value = getattr(log, key)
         arrays[key] = value if value is not None else np.zeros((n, 0))

@@ -36,18 +36,21 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import html
 import io
 import logging
 import os
 import threading
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import InvalidValue
 from .outputs import write_bytes
+from .replay_marks import send_marks
+from .replay_page import live_page, page_data, with_overlay
 from .replay_scene import (  # noqa: F401  (the page's constants, re-exported)
     ARM_COLORS,
     DEFAULT_FPS,
@@ -55,10 +58,88 @@ from .replay_scene import (  # noqa: F401  (the page's constants, re-exported)
     REPETITIONS,
     build_scene,
     send_scene,
+    side_by_side,
 )
+from .replay_story import RunArrays, build_story, drawn_samples
 
 
 # --------------------------------------------------------------------------- public API
+@dataclass
+class RunView:
+    """One run as the replay shows it.
+
+    Attributes:
+        team: The run's team (arms in cascade order, payload, grasps).
+        run: What the run recorded (:func:`masterhelper.app.replay_story.run_arrays`).
+        name: The run's name (the scenario's).
+        allocator: The allocator's name.
+        plant: The plant's engine ("rigid", "mujoco", ...).
+        control_dt: Control period [s]; the log's time step if None.
+    """
+
+    team: object
+    run: RunArrays
+    name: str
+    allocator: str
+    plant: str
+    control_dt: float | None = None
+
+
+def write_run_replay(path: str | os.PathLike, views: Sequence[RunView], *,
+                     fps: float | None = None, title: str | None = None) -> Path:
+    """Write the replay page of one run, or of several side by side on one timeline.
+
+    The page is meshcat's static page (self-contained, offline) with the story
+    overlay (:mod:`masterhelper.app.replay_story`): links coloured by torque use,
+    the hand-on arrows, members, the reference ghost, per-arm torque bars and a
+    timeline; ``path#t=1.25`` opens paused at 1.25 s.
+
+    Args:
+        path: The HTML file (written atomically; its folder is created if missing).
+        views: The runs; two or more are drawn side by side and must share their
+            control instants (e.g. two allocators on one scenario).
+        fps: Frames per second drawn (default :data:`DEFAULT_FPS`).
+        title: The page's title; the runs' names if None.
+
+    Returns:
+        The path written.
+    """
+    scene, stories = _compose(views, fps)
+    title = title or " vs ".join(dict.fromkeys(v.name for v in views))
+    data = page_data(scene.key_times, stories, scene.span, title)
+    server, vis = _serve(scene, stories, [v.team.payload.shape for v in views])
+    try:
+        page = vis.static_html()
+    finally:
+        server.stop()
+    path = Path(path)
+    _write_atomic(path, with_overlay(page, data, title))
+    return path
+
+
+def play_run_live(views: Sequence[RunView], *, fps: float | None = None,
+                  open_browser: bool = False, title: str | None = None) -> str:
+    """Serve the page of :func:`write_run_replay` from a meshcat server on 127.0.0.1.
+
+    The scene goes to meshcat's server (its own ``/static/`` viewer shows the
+    geometry); the returned URL, ``http://127.0.0.1:<port>/replay/``, is meshcat's
+    live viewer with the same overlay. Serves until :func:`stop_live`.
+    """
+    scene, stories = _compose(views, fps)
+    title = title or " vs ".join(dict.fromkeys(v.name for v in views))
+    page = live_page(page_data(scene.key_times, stories, scene.span, title), title)
+    server, vis = _serve(scene, stories, [v.team.payload.shape for v in views],
+                         pages={"/replay/": page})
+    with _LIVE_LOCK:
+        _LIVE.append(server)
+    url = server.web_url.rstrip("/").rsplit("/static", 1)[0] + "/replay/"
+    if open_browser:
+        import webbrowser
+
+        webbrowser.open(url)
+    return url
+
+
 def write_replay_html(
     path: str | os.PathLike,
     arms: Sequence,
@@ -70,7 +151,10 @@ def write_replay_html(
     fps: float | None = None,
     title: str | None = None,
 ) -> Path:
-    """Write a self-contained HTML page that replays a run at real time, looping.
+    """Write a self-contained HTML page that replays a motion at real time, looping.
+
+    Geometry only (no log): the overlay shows the time and the timeline; a run's
+    page with its story is :func:`write_run_replay`.
 
     Args:
         path: The HTML file to write (atomically: a temporary file in the same
@@ -102,16 +186,15 @@ def write_replay_html(
         InvalidValue: Bad times, placements, fps or payload shape.
     """
     scene = build_scene(arms, payload_shape, times, arm_configurations, payload_placements, fps)
-    # meshcat's own server assembles the page: a short-lived one on 127.0.0.1.
-    server, vis = _serve(scene)
+    title = title or "masterhelper replay"
+    server, vis = _serve(scene, [], [])
     try:
         page = vis.static_html()
     finally:
         server.stop()
-    page = page.replace("<title>MeshCat</title>",
-                        f"<title>{html.escape(title or 'masterhelper replay')}</title>", 1)
     path = Path(path)
-    _write_atomic(path, page)
+    _write_atomic(path, with_overlay(page, page_data(scene.key_times, [], scene.span, title),
+                                     title))
     return path
 
 
@@ -125,46 +208,69 @@ def play_live(
     fps: float | None = None,
     open_browser: bool = False,
 ) -> str:
-    """Serve the replay from a meshcat server on 127.0.0.1; print and return its URL.
+    """Serve a motion's replay from a meshcat server on 127.0.0.1; return its URL.
 
     The server runs in a daemon thread of this process and keeps serving
     (any number of browser tabs) until :func:`stop_live` or the end of the
     process; the caller waits, e.g. for Ctrl-C. Arguments are those of
     :func:`write_replay_html`.
 
-    Args:
-        arms: As in :func:`write_replay_html`.
-        payload_shape: As in :func:`write_replay_html`.
-        times: Sample times, shape (N,) [s].
-        arm_configurations: One array per arm, shape (N, nq_i).
-        payload_placements: World placements of the object frame, shape (N, 4, 4).
-        fps: As in :func:`write_replay_html`.
-        open_browser: Also open the URL in the default web browser.
-
     Returns:
-        The viewer's URL, ``http://127.0.0.1:<port>/static/``.
+        The viewer's URL with the overlay, ``http://127.0.0.1:<port>/replay/``
+        (meshcat's plain viewer is at ``/static/``).
     """
     scene = build_scene(arms, payload_shape, times, arm_configurations, payload_placements, fps)
-    server, vis = _serve(scene)
+    title = "masterhelper replay"
+    page = live_page(page_data(scene.key_times, [], scene.span, title), title)
+    server, vis = _serve(scene, [], [], pages={"/replay/": page})
     with _LIVE_LOCK:
         _LIVE.append(server)
-    url = vis.url()
+    url = server.web_url.rstrip("/").rsplit("/static", 1)[0] + "/replay/"
     if open_browser:
-        vis.open()
+        import webbrowser
+
+        webbrowser.open(url)
     return url
 
 
-def _serve(scene) -> tuple:
-    """A loopback meshcat server and a visualizer connected to it, holding ``scene``."""
+def _compose(views: Sequence[RunView], fps) -> tuple:
+    """The scene (side by side for several runs) and each run's story."""
+    views = list(views)
+    if not views:
+        raise InvalidValue("views", [], "expected at least one run")
+    prefixes = [""] if len(views) == 1 else [f"run{k}/" for k in range(len(views))]
+    scenes, samples = [], []
+    for view, prefix in zip(views, prefixes, strict=True):
+        times, q, poses, rows = drawn_samples(view.run)
+        scene = build_scene(view.team.arms, view.team.payload.shape, times, q, poses, fps,
+                            time_origin=float(view.run.t[0]), prefix=prefix)
+        scenes.append(scene)
+        samples.append(rows[scene.frame_samples])
+    scene = scenes[0] if len(scenes) == 1 else side_by_side(scenes, prefixes)
+    stories = []
+    for k, (view, prefix) in enumerate(zip(views, prefixes, strict=True)):
+        links = [scenes[k].links(i, prefix) for i in range(view.team.m)]
+        stories.append(build_story(view.team, view.run, samples[k], span=scene.span,
+                                   name=view.name, allocator=view.allocator, plant=view.plant,
+                                   control_dt=view.control_dt, node_paths=links,
+                                   prefix=prefix))
+    return scene, stories
+
+
+def _serve(scene, stories, shapes, pages: Mapping[str, str] | None = None) -> tuple:
+    """A loopback meshcat server and a visualizer connected to it, holding ``scene``
+    and the stories' marks; ``pages`` (URL path -> HTML) are served too."""
     _zmqserver()
     import meshcat
 
-    server = _LoopbackServer()
+    server = _LoopbackServer(pages=pages)
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
             vis = meshcat.Visualizer(zmq_url=server.zmq_url)
         server.visualizer = vis
         send_scene(vis, scene)
+        if stories:
+            send_marks(vis, stories, shapes, scene.span)
     except BaseException:
         server.stop()
         raise
@@ -215,8 +321,9 @@ class _LoopbackApp:
 class _LoopbackServer:
     """meshcat's server (zmq + http + websocket) in a daemon thread, on 127.0.0.1 only."""
 
-    def __init__(self, timeout: float = 10.0):
+    def __init__(self, timeout: float = 10.0, pages: Mapping[str, str] | None = None):
         self.visualizer = None
+        self._pages = dict(pages or {})
         self._bridge = None
         self._http = []
         self._error: BaseException | None = None
@@ -233,12 +340,28 @@ class _LoopbackServer:
     def _run(self) -> None:
         import asyncio
 
+        import tornado.web
+
         zmqserver = _zmqserver()
         http = self._http
+        pages = self._pages
+
+        class Page(tornado.web.RequestHandler):
+            def initialize(self, text: str):
+                self.text = text
+
+            def get(self):
+                self.set_header("Content-Type", "text/html; charset=utf-8")
+                self.set_header("Cache-Control", "no-store")
+                self.write(self.text)
 
         class Bridge(zmqserver.ZMQWebSocketBridge):
             def make_app(self):
-                return _LoopbackApp(super().make_app(), http)
+                app = super().make_app()
+                if pages:
+                    app.add_handlers(r".*", [(path, Page, {"text": text})
+                                             for path, text in pages.items()])
+                return _LoopbackApp(app, http)
 
         # tornado logs every 404 (the browser asks for /favicon.ico) as a warning.
         logging.getLogger("tornado.access").setLevel(logging.ERROR)

@@ -16,7 +16,7 @@ import math
 import os
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -62,6 +62,9 @@ class _Node:
     color: tuple  # RGBA in [0, 1]
     bounds: np.ndarray  # axis-aligned box in the node's frame, rows lo, hi, shape (2, 3) [m]
     transforms: np.ndarray  # world placements per drawn frame, (K, 4, 4), or (1, 4, 4) if fixed
+    arm: int = -1  # index of the arm it belongs to (-1: the payload or another part)
+    joint: int = 0  # the arm's joint it moves with (0: fixed to the base)
+    material: dict | None = None  # extra material settings (e.g. wireframe)
 
 
 @dataclass
@@ -72,10 +75,24 @@ class _Scene:
     center: np.ndarray  # centre of the scene's bounding box in the world, shape (3,) [m]
     camera_offset: np.ndarray  # camera position relative to ``center``, world axes, shape (3,) [m]
     grid: np.ndarray  # ground grid line end points in the world, shape (2 L, 3) [m]
+    frame_samples: np.ndarray | None = None  # index into ``times`` of each drawn frame, (K,)
+    span: float = 1.0  # size of the scene's bounding box (largest side) [m]
+    groups: dict = field(default_factory=dict)  # path prefix -> world offset (3,) [m]
+
+    def links(self, arm: int, prefix: str = "") -> list[tuple[str, int]]:
+        """``(meshcat path, joint id)`` of every drawn geometry of arm ``arm``."""
+        return [(f"/meshcat/{_ROOT}/{n.path}", n.joint) for n in self.nodes
+                if n.arm == arm and n.path.startswith(prefix)]
 
 
 def build_scene(arms, payload_shape, times, arm_configurations, payload_placements,
-                 fps) -> _Scene:
+                fps, *, time_origin: float | None = None, prefix: str = "") -> _Scene:
+    """The scene of one team's motion (arguments as :func:`write_replay_html`'s).
+
+    Args:
+        time_origin: The time [s] at animation time 0; ``times[0]`` if None.
+        prefix: Path prefix of every node (a side-by-side page's column).
+    """
     times = _check_times(times)
     n = times.size
     fps = _check_fps(fps)
@@ -85,23 +102,115 @@ def build_scene(arms, payload_shape, times, arm_configurations, payload_placemen
     payload_geometry, payload_bounds, payload_color = _payload_geometry(payload_shape)
 
     idx = _frame_indices(times, fps)
-    key_times = times[idx] - times[0]
+    origin = float(times[0]) if time_origin is None else float(time_origin)
+    key_times = times[idx] - origin
     if key_times.size == 1:  # a single sample: hold it for one frame
-        idx, key_times = np.repeat(idx, 2), np.array([0.0, 1.0 / fps])
+        idx, key_times = np.repeat(idx, 2), np.array([key_times[0], key_times[0] + 1.0 / fps])
 
+    budget = _face_budget(arms)
     nodes: list[_Node] = []
     used: set[str] = set()
     for i, (arm, q) in enumerate(zip(arms, configurations, strict=True)):
         name = _node_name(str(getattr(arm, "name", f"arm{i}")), used)
-        nodes += _arm_nodes(arm, q[idx], name, ARM_COLORS[i % len(ARM_COLORS)])
-    nodes.append(_Node("payload", payload_geometry, payload_color, payload_bounds,
+        for node in _arm_nodes(arm, q[idx], prefix + name, ARM_COLORS[i % len(ARM_COLORS)],
+                               budget):
+            node.arm = i
+            nodes.append(node)
+    nodes.append(_Node(prefix + "payload", payload_geometry, payload_color, payload_bounds,
                        placements[idx]))
     lo, hi = _scene_bounds(nodes)
     center, offset = _camera(lo, hi)
-    return _Scene(nodes, key_times, fps, center, offset, _grid_lines(lo, hi))
+    return _Scene(nodes, key_times, fps, center, offset, _grid_lines(lo, hi),
+                  frame_samples=idx, span=float(np.max(hi - lo)))
 
 
-def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple) -> list[_Node]:
+def side_by_side(scenes: list[_Scene], prefixes: list[str]) -> _Scene:
+    """One scene holding ``scenes`` next to each other (their nodes' paths start with
+    ``prefixes``), on one timeline: the key times of the first.
+
+    Each scene's nodes go in a group ``/meshcat/replay/<prefix>`` shifted sideways
+    (across the camera's view) by the width of the scenes before it and a margin.
+    """
+    first = scenes[0]
+    for other in scenes[1:]:
+        if other.key_times.shape != first.key_times.shape or \
+                np.abs(other.key_times - first.key_times).max() > 1e-9:
+            raise InvalidValue("side_by_side", "key times", "the runs must share a timeline")
+    bounds = [_scene_bounds(sc.nodes) for sc in scenes]
+    extent = np.max([hi - lo for lo, hi in bounds], axis=0)
+    axis = 0 if extent[0] >= extent[1] or extent[2] < 0.25 * max(extent[:2]) else 1
+    nodes, groups, shift = [], {}, 0.0
+    lo_all, hi_all = np.full(3, np.inf), np.full(3, -np.inf)
+    for sc, prefix, (lo, hi) in zip(scenes, prefixes, bounds, strict=True):
+        offset = np.zeros(3)
+        offset[axis] = shift - lo[axis]
+        groups[prefix.rstrip("/")] = offset
+        nodes += sc.nodes
+        lo_all, hi_all = np.minimum(lo_all, lo + offset), np.maximum(hi_all, hi + offset)
+        shift += (hi[axis] - lo[axis]) + 0.25 * extent[axis]
+    center, camera_offset = _camera(lo_all, hi_all)
+    return _Scene(nodes, first.key_times, first.fps, center, camera_offset,
+                  _grid_lines(lo_all, hi_all), frame_samples=first.frame_samples,
+                  span=float(np.max(hi_all - lo_all)), groups=groups)
+
+
+def camera_view(scene: _Scene) -> dict:
+    """The page's default camera: ``eye`` and ``target`` in the world [m], ``up``, and the
+    vertical field of view [deg] (the world as meshcat's viewer shows it)."""
+    return {"eye": (scene.center + scene.camera_offset).tolist(),
+            "target": scene.center.tolist(), "up": [0.0, 0.0, 1.0],
+            "fov_deg": CAMERA_FOV_DEG}
+
+
+def project(points: np.ndarray, view: Mapping, size: tuple[int, int]) -> np.ndarray:
+    """Window pixel coordinates (column, row) of world points seen by the camera ``view``.
+
+    Args:
+        points: World points, shape (..., 3) [m].
+        view: :func:`camera_view`'s dict.
+        size: Window width and height [px].
+
+    Returns:
+        Shape (..., 2) [px], row 0 at the top.
+    """
+    eye, target = np.asarray(view["eye"], float), np.asarray(view["target"], float)
+    forward = target - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(view["up"], float))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = np.asarray(points, float) - eye
+    x, y, z = rel @ right, rel @ up, rel @ forward
+    f = 1.0 / math.tan(math.radians(0.5 * float(view["fov_deg"])))
+    width, height = size
+    ndc_x, ndc_y = f * x / (z * width / height), f * y / z
+    return np.stack([(ndc_x + 1.0) * 0.5 * width, (1.0 - ndc_y) * 0.5 * height], axis=-1)
+
+
+#: Triangles of all the meshes of a scene together (each mesh gets its share,
+#: at most :data:`MESH_FACE_BUDGET`, at least :data:`MIN_MESH_FACES`).
+SCENE_FACE_BUDGET = 36000
+MIN_MESH_FACES = 400
+
+
+def _face_budget(arms) -> int:
+    """Triangles per mesh: the scene's budget shared by every mesh geometry of the arms."""
+    import coal
+
+    meshes = 0
+    for arm in arms:
+        geom_model = getattr(arm, "visual_model", None)
+        if geom_model is None:
+            continue
+        meshes += sum(1 for g in geom_model.geometryObjects
+                      if not isinstance(g.geometry, (coal.Box, coal.Sphere, coal.Cylinder)))
+    if meshes == 0:
+        return MESH_FACE_BUDGET
+    return int(min(MESH_FACE_BUDGET, max(MIN_MESH_FACES, SCENE_FACE_BUDGET // meshes)))
+
+
+def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple,
+               budget: int = MESH_FACE_BUDGET) -> list[_Node]:
     """The arm's geometries with their world placements at each drawn frame."""
     model = arm.model
     data = model.createData()
@@ -113,7 +222,7 @@ def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple) -> li
     drawn = []  # (geometry id, meshcat geometry, bounds, colour, node name)
     used: set[str] = set()
     for gid, geom in enumerate(geom_model.geometryObjects):
-        converted = _convert_geometry(geom)
+        converted = _convert_geometry(geom, budget)
         if converted is None:
             warnings.warn(f"replay: arm {arm.name!r}: geometry {geom.name!r} "
                           f"({type(geom.geometry).__name__}) is not drawn", stacklevel=3)
@@ -136,7 +245,8 @@ def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple) -> li
     for j, (gid, geometry, bounds, color, geom_name) in enumerate(drawn):
         fixed = geom_model.geometryObjects[gid].parentJoint == 0
         nodes.append(_Node(f"{name}/{geom_name}", geometry, color, bounds,
-                           frames[j, :1] if fixed else frames[j]))
+                           frames[j, :1] if fixed else frames[j],
+                           joint=int(geom_model.geometryObjects[gid].parentJoint)))
     return nodes
 
 
@@ -165,8 +275,8 @@ def _skeleton_nodes(model, data, q_frames, name, color) -> list[_Node]:
         pin.forwardKinematics(model, data, q)
         for i, (joint, placement, _g, _r) in enumerate(parts):
             frames[i, k] = (data.oMi[joint] * placement).homogeneous
-    return [_Node(f"{name}/skeleton_{i}", g, color, b, frames[i])
-            for i, (_j, _p, g, b) in enumerate(parts)]
+    return [_Node(f"{name}/skeleton_{i}", g, color, b, frames[i], joint=int(j))
+            for i, (j, _p, g, b) in enumerate(parts)]
 
 
 def _link_part(joint: int, end: np.ndarray, radius: float):
@@ -204,7 +314,7 @@ def _z_cylinder_class():
     return ZCylinder
 
 
-def _convert_geometry(geom: pin.GeometryObject):
+def _convert_geometry(geom: pin.GeometryObject, budget: int = MESH_FACE_BUDGET):
     """Meshcat geometry and its bounds (2, 3) in its frame for a geometry object.
 
     The geometry's ``meshScale`` is applied to the geometry itself, so that
@@ -236,11 +346,12 @@ def _convert_geometry(geom: pin.GeometryObject):
             mesh = trimesh.creation.icosphere(subdivisions=3)
             mesh.apply_scale(np.asarray(shape.radii))
         mesh.apply_scale(scale)
-        return _stl_geometry(*_mesh_to_stl(mesh.vertices, mesh.faces))
+        return _stl_geometry(*_mesh_to_stl(mesh.vertices, mesh.faces, budget))
     mesh_path = geom.meshPath
     if mesh_path and os.path.isfile(mesh_path):
         try:
-            converted = _mesh_file_to_stl(os.path.realpath(mesh_path), tuple(scale.tolist()))
+            converted = _mesh_file_to_stl(os.path.realpath(mesh_path), tuple(scale.tolist()),
+                                          budget)
         except Exception as exc:  # noqa: BLE001 - any loader failure: fall back to coal's copy
             warnings.warn(f"replay: cannot read mesh {mesh_path!r} ({exc}); "
                           "drawing the collision copy", stacklevel=4)
@@ -251,7 +362,7 @@ def _convert_geometry(geom: pin.GeometryObject):
         vertices = np.asarray(shape.vertices(), dtype=float)
         faces = np.array([[t[0], t[1], t[2]] for t in
                           (shape.tri_indices(i) for i in range(shape.num_tris))])
-        return _stl_geometry(*_mesh_to_stl(vertices, faces))
+        return _stl_geometry(*_mesh_to_stl(vertices, faces, budget))
     return None
 
 
@@ -262,13 +373,14 @@ def _stl_geometry(stl: bytes, bounds: tuple):
 
 
 @functools.lru_cache(maxsize=512)
-def _mesh_file_to_stl(path: str, scale: tuple) -> tuple[bytes, tuple]:
+def _mesh_file_to_stl(path: str, scale: tuple, budget: int = MESH_FACE_BUDGET
+                      ) -> tuple[bytes, tuple]:
     """Binary STL of a mesh file (any format trimesh reads), scaled and thinned. Cached."""
     import trimesh
 
     mesh = trimesh.load(path, force="mesh", process=False)
     vertices = np.asarray(mesh.vertices, dtype=float) * np.asarray(scale)
-    return _mesh_to_stl(vertices, np.asarray(mesh.faces))
+    return _mesh_to_stl(vertices, np.asarray(mesh.faces), budget)
 
 
 def _mesh_to_stl(vertices: np.ndarray, faces: np.ndarray,
@@ -403,7 +515,8 @@ def _camera(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     tan_v = math.tan(math.radians(0.5 * CAMERA_FOV_DEG))
     half_w, half_h = np.abs(corners @ right).max(), np.abs(corners @ up).max()
     depth = np.abs(corners @ view).max()
-    distance = 1.1 * max(half_w / (tan_v * 4.0 / 3.0), half_h / tan_v) + 0.5 * depth
+    # 1.3: room at the window's edges for the overlay's panels.
+    distance = 1.3 * max(half_w / (tan_v * 4.0 / 3.0), half_h / tan_v) + 0.5 * depth
     return center, distance * direction
 
 
@@ -441,6 +554,11 @@ def send_scene(vis, scene: _Scene) -> None:
     shift[:3, 3] = -scene.center
     for fixed in ("/Grid", "/Axes", _ROOT):  # the scene centre becomes the orbit centre
         vis[fixed].set_transform(shift)
+    vis["/Axes"].set_property("visible", False)  # red/green/blue lines would read as marks
+    for prefix, offset in scene.groups.items():  # side by side: each run's column
+        placement = np.eye(4)
+        placement[:3, 3] = offset
+        vis[_ROOT][prefix].set_transform(placement)
     dx, dy, dz = scene.camera_offset.tolist()
     # The camera sits in /Cameras/default/rotated, a frame turned +90 deg about x
     # (three.js is y-up): world (x, y, z) is (x, z, -y) there.
@@ -453,10 +571,11 @@ def send_scene(vis, scene: _Scene) -> None:
         alpha = float(node.color[3])
         material = mg.MeshPhongMaterial(color=_hex(node.color), opacity=alpha,
                                         transparent=alpha < 1.0, shininess=30.0,
-                                        specular=0x333333)
+                                        specular=0x333333, **(node.material or {}))
         handle.set_object(node.geometry, material)
-        handle.set_transform(node.transforms[0])
-        if node.transforms.shape[0] > 1:
+        if node.transforms.shape[0] == 1:
+            handle.set_transform(node.transforms[0])
+        else:  # the animation places it (a set_transform could land after a seek)
             positions = node.transforms[:, :3, 3].tolist()
             quaternions = [pin.Quaternion(np.ascontiguousarray(T[:3, :3])).coeffs().tolist()
                            for T in node.transforms]  # x, y, z, w: three.js's order
@@ -472,6 +591,21 @@ def _hex(rgb) -> int:
     """0xRRGGBB from r, g, b in [0, 1]."""
     r, g, b = (min(255, max(0, round(255 * float(c)))) for c in rgb[:3])
     return (r << 16) + (g << 8) + b
+
+
+def hex_color(rgb) -> int:
+    """0xRRGGBB from r, g, b in [0, 1] (meshcat's colour)."""
+    return _hex(rgb)
+
+
+def z_cylinder(length: float, radius: float):
+    """A meshcat cylinder centred on the origin, its axis along z [m]."""
+    return _cylinder(length, radius)
+
+
+def payload_geometry(shape: Mapping):
+    """Meshcat geometry, bounds (2, 3) [m] and RGBA colour of a payload shape dict."""
+    return _payload_geometry(shape)
 
 
 # --------------------------------------------------------------------------- checks

@@ -258,10 +258,11 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                     tmp / "payload_estimate.png", log.t, sim.controller.history,
                     sim.plant.team.payload, title=f"{scenario.name} ({allocator})"))
         if (scenario.replay if replay is None else replay) and len(log.t) > 1:
-            from .replay import write_replay_html
+            from .replay import RunView, write_run_replay
+            from .replay_story import run_arrays
 
-            files.append(write_replay_html(tmp / "replay.html", scenario.team.arms,
-                                           scenario.team.payload.shape, log.t, log.q,
-                                           log.object_poses, title=scenario.name))
+            view = RunView(scenario.team, run_arrays(scenario.team, log), scenario.name,
+                           allocator, scenario.plant.engine, control_dt=scenario.control_dt)
+            files.append(write_run_replay(tmp / "replay.html", [view]))
     files = [out_dir / f.name for f in files]
     return RunResult(out_dir, summary, log, files)

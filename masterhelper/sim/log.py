@@ -74,6 +74,12 @@ class Log:
     squeeze: np.ndarray | None = None
     #: Member names, e.g. ``"master-helper"``, in the columns' order.
     members: list = field(default_factory=list)
+    #: Per arm, :attr:`ArmStep.handed_on`: the wrench arm i hands on, at the next
+    #: arm's tool in T_i+1, task rows, shape (N, dim) [N; N m] (zeros for the last arm).
+    handed_on: list = field(default_factory=list)
+    #: The object's pose error ``log6(ref^-1 pose)`` (LOCAL, [linear; angular]) that
+    #: ``position_error`` / ``orientation_error`` are the norms of, shape (N, 6) [m; rad].
+    object_error: np.ndarray | None = None
 
 
 class Recorder:
@@ -97,6 +103,8 @@ class Recorder:
         self.tau_limited = [z((N, n)) for n in nv]
         self.required_limited = [z((N, n)) for n in nv]
         self.saturated = [z((N, n), bool) for n in nv]
+        self.handed_on = [z((N, team.dim)) for _ in nv]
+        self.err = z((N, 6))
         self.pos_err, self.rot_err = z(N), z(N)
         self.res_p, self.res_r = z(N), z(N)
         self.wrenches = z((N, m, team.dim))
@@ -118,6 +126,8 @@ class Recorder:
             self.tau_limited[i][k] = arm.limit_map @ s.tau
             self.required_limited[i][k] = arm.limit_map @ s.required
             self.saturated[i][k] = s.saturated
+            self.handed_on[i][k] = s.handed_on
+        self.err[k] = err
         self.pos_err[k] = np.linalg.norm(err[:3])
         self.rot_err[k] = np.linalg.norm(err[3:])
         self.res_p[k], self.res_r[k] = res_p, res_r
@@ -141,7 +151,8 @@ class Recorder:
                    force_imbalance=self.fi[:n], torque_imbalance=self.ti[:n],
                    unmet=self.unmet[:n], object_poses=self.poses[:n], complete=complete,
                    stop_reason=stop_reason, tensions=self._tensions(n),
-                   squeeze=self.squeeze[:n], members=self._members())
+                   squeeze=self.squeeze[:n], members=self._members(),
+                   handed_on=cut(self.handed_on), object_error=self.err[:n])
 
     def _tensions(self, n: int) -> np.ndarray:
         if self.linkage is None:
