@@ -369,12 +369,16 @@ def test_play_live_serves_on_loopback_only(ur5_arms):
     times, configurations, placements = ur5_run(ur5_arms, 0.2, rate=100.0)
     try:
         url = play_live(ur5_arms, BOX, times, configurations, placements)
-        match = re.fullmatch(r"http://127\.0\.0\.1:(\d+)/static/", url)
+        match = re.fullmatch(r"http://127\.0\.0\.1:(\d+)/replay/", url)
         assert match, url
         http_port = int(match.group(1))
         zmq_port = int(replay._LIVE[-1].zmq_url.rsplit(":", 1)[1])
-        with urllib.request.urlopen(url, timeout=10) as response:
+        with urllib.request.urlopen(url, timeout=10) as response:  # the overlay's page
             assert response.status == 200
+            body = response.read()
+            assert b'id="masterhelper-replay"' in body and b"/static/main.min.js" in body
+        with urllib.request.urlopen(f"http://127.0.0.1:{http_port}/static/",
+                                    timeout=10) as response:  # meshcat's own viewer
             assert b"MeshCat" in response.read()
         for port in (http_port, zmq_port):
             assert _listening_addresses(port) == ["0100007F"]  # 127.0.0.1, nothing else

@@ -1,11 +1,13 @@
 """Replay a run in the browser: the arms and the payload as a meshcat animation.
 
-:func:`write_replay_html` writes one self-contained HTML page (meshcat's viewer,
-its three.js code and the whole scene inline; it loads nothing from the
-network) that plays the run at real time, looping, with meshcat's own
-play / pause / time controls under *Open Controls* -> *Animations*.
-:func:`play_live` sends the same animation to a meshcat server on this
-machine's loopback interface and returns its URL.
+:func:`write_run_replay` writes a run's page (one run, or several side by side
+on one timeline): meshcat's self-contained static page (its viewer, three.js
+and the whole scene inline; it loads nothing from the network) with the
+story overlay of :mod:`~masterhelper.app.replay_story` (links coloured by
+torque use, red while clipped; hand-on arrows; members; the reference ghost;
+torque bars; a timeline; ``#t=`` links). :func:`play_run_live` serves the same
+from meshcat's server on the loopback interface. :func:`write_replay_html` and
+:func:`play_live` do it for a bare motion (no log): geometry, time and timeline.
 
 How the scene is made:
 

@@ -268,7 +268,9 @@
   function per(scale, unit) {
     if (!(scale > 0)) return "none in this run";
     var cm = 100 * scale;
-    return (cm >= 1 ? cm.toPrecision(2) + " cm" : (1000 * scale).toPrecision(2) + " mm") + " per " + unit;
+    var text = scale >= 1 ? String(+scale.toPrecision(2)) + " m" :
+      cm >= 1 ? String(+cm.toPrecision(2)) + " cm" : String(+(1000 * scale).toPrecision(2)) + " mm";
+    return text + " per " + unit;
   }
   function toggles(parent) {
     var box = el("div", "margin-top:4px;", undefined, parent);

@@ -3,17 +3,14 @@
 Built from the run's arrays (validated here), sent to a meshcat visualizer by
 :func:`send_scene`; :mod:`masterhelper.app.replay` writes the page or serves it.
 
-Length: about 560 lines, over the house's 400: Pinocchio geometry to meshcat
-(meshes, primitives, decimation), the payload, camera and grid are one
-scene description that only this module builds.
+Geometry conversion (meshes, primitives, the payload's shape) is
+:mod:`masterhelper.app.replay_meshes`; the story's marks are
+:mod:`masterhelper.app.replay_marks`.
 """
 
 from __future__ import annotations
 
-import functools
-import io
 import math
-import os
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -22,16 +19,21 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidValue, ShapeError
+from .replay_meshes import (  # noqa: F401  (re-exported: the page's constants)
+    MESH_FACE_BUDGET,
+    PAYLOAD_COLOR,
+    PAYLOAD_SHAPES,
+    box_bounds,
+    check_positive,
+    convert_geometry,
+    payload_geometry,
+    z_cylinder,
+)
 
 #: Frames per second drawn when the samples are denser than that.
 DEFAULT_FPS = 30.0
 #: Loops of the animation in the page: "forever" for a viewer.
 REPETITIONS = 1_000_000
-#: Triangles kept per mesh file (vertex clustering above that).
-MESH_FACE_BUDGET = 3000
-#: RGBA of the payload, unless its shape dict gives a "color": magenta, a colour
-#: no robot model here uses (the paper's planar arm has an orange link).
-PAYLOAD_COLOR = (0.90, 0.20, 0.62, 1.0)
 #: RGBA per arm (cycled) for geometries that carry Pinocchio's default colour.
 ARM_COLORS = (
     (0.30, 0.50, 0.80, 1.0),  # steel blue
@@ -46,7 +48,6 @@ GRID_COLOR = (0.62, 0.62, 0.66)
 #: Vertical field of view of meshcat's default camera [deg].
 CAMERA_FOV_DEG = 75.0
 
-PAYLOAD_SHAPES = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",)}
 
 _PIN_DEFAULT_COLOR = np.array([0.9, 0.9, 0.9, 1.0])
 _ROOT = "replay"  # meshcat path /meshcat/replay
@@ -99,7 +100,7 @@ def build_scene(arms, payload_shape, times, arm_configurations, payload_placemen
     arms = list(arms)
     configurations = _check_configurations(arms, arm_configurations, n)
     placements = _check_placements(payload_placements, n)
-    payload_geometry, payload_bounds, payload_color = _payload_geometry(payload_shape)
+    payload_mesh, payload_bounds, payload_color = payload_geometry(payload_shape)
 
     idx = _frame_indices(times, fps)
     origin = float(times[0]) if time_origin is None else float(time_origin)
@@ -116,7 +117,7 @@ def build_scene(arms, payload_shape, times, arm_configurations, payload_placemen
                                budget):
             node.arm = i
             nodes.append(node)
-    nodes.append(_Node(prefix + "payload", payload_geometry, payload_color, payload_bounds,
+    nodes.append(_Node(prefix + "payload", payload_mesh, payload_color, payload_bounds,
                        placements[idx]))
     lo, hi = _scene_bounds(nodes)
     center, offset = _camera(lo, hi)
@@ -222,7 +223,7 @@ def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple,
     drawn = []  # (geometry id, meshcat geometry, bounds, colour, node name)
     used: set[str] = set()
     for gid, geom in enumerate(geom_model.geometryObjects):
-        converted = _convert_geometry(geom, budget)
+        converted = convert_geometry(geom, budget)
         if converted is None:
             warnings.warn(f"replay: arm {arm.name!r}: geometry {geom.name!r} "
                           f"({type(geom.geometry).__name__}) is not drawn", stacklevel=3)
@@ -260,7 +261,7 @@ def _skeleton_nodes(model, data, q_frames, name, color) -> list[_Node]:
     radius = max(0.01, 0.08 * float(np.median(lengths))) if lengths else 0.03
     parts = []  # (parent joint, placement in the joint frame, geometry, bounds)
     for j in range(1, model.njoints):
-        parts.append((j, pin.SE3.Identity(), mg.Sphere(1.4 * radius), _box_bounds(1.4 * radius)))
+        parts.append((j, pin.SE3.Identity(), mg.Sphere(1.4 * radius), box_bounds(1.4 * radius)))
         parent = model.parents[j]
         if parent > 0:
             parts.append(_link_part(parent, model.jointPlacements[j].translation, radius))
@@ -286,191 +287,7 @@ def _link_part(joint: int, end: np.ndarray, radius: float):
         return None
     rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), end / length)
     placement = pin.SE3(rotation.toRotationMatrix(), 0.5 * np.asarray(end, dtype=float))
-    return joint, placement, _cylinder(length, radius), _box_bounds(radius, radius, 0.5 * length)
-
-
-# --------------------------------------------------------------------------- geometry
-def _box_bounds(hx: float, hy: float | None = None, hz: float | None = None) -> np.ndarray:
-    """Bounds (2, 3) of a box centred on the origin with half sides hx, hy, hz (cube if one)."""
-    half = np.array([hx, hx if hy is None else hy, hx if hz is None else hz], dtype=float)
-    return np.stack([-half, half])
-
-
-def _cylinder(length: float, radius: float):
-    """A meshcat cylinder with its axis along z (coal's convention; meshcat's is y)."""
-    return _z_cylinder_class()(float(length), float(radius))
-
-
-@functools.cache
-def _z_cylinder_class():
-    import meshcat.geometry as mg
-
-    class ZCylinder(mg.Cylinder):
-        def intrinsic_transform(self):
-            # Rotation taking y to z. meshcat flattens it row-major and three.js
-            # reads column-major, hence the transpose.
-            return np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]]).T
-
-    return ZCylinder
-
-
-def _convert_geometry(geom: pin.GeometryObject, budget: int = MESH_FACE_BUDGET):
-    """Meshcat geometry and its bounds (2, 3) in its frame for a geometry object.
-
-    The geometry's ``meshScale`` is applied to the geometry itself, so that
-    its placement alone moves it. None if the geometry cannot be drawn.
-    """
-    import coal
-    import meshcat.geometry as mg
-
-    shape = geom.geometry
-    scale = np.asarray(geom.meshScale, dtype=float).reshape(3)
-    if isinstance(shape, coal.Box):
-        size = 2.0 * np.asarray(shape.halfSide) * scale
-        return mg.Box(size.tolist()), _box_bounds(*(0.5 * size))
-    if isinstance(shape, coal.Sphere):
-        r = float(shape.radius * scale.max())
-        return mg.Sphere(r), _box_bounds(r)
-    if isinstance(shape, coal.Cylinder):
-        r, length = float(shape.radius * scale[:2].max()), float(2.0 * shape.halfLength * scale[2])
-        return _cylinder(length, r), _box_bounds(r, r, 0.5 * length)
-    if isinstance(shape, (coal.Capsule, coal.Cone, coal.Ellipsoid)):
-        import trimesh
-
-        if isinstance(shape, coal.Capsule):
-            mesh = trimesh.creation.capsule(height=2.0 * shape.halfLength, radius=shape.radius)
-        elif isinstance(shape, coal.Cone):
-            mesh = trimesh.creation.cone(radius=shape.radius, height=2.0 * shape.halfLength)
-            mesh.apply_translation([0.0, 0.0, -shape.halfLength])  # coal's cone is centred
-        else:
-            mesh = trimesh.creation.icosphere(subdivisions=3)
-            mesh.apply_scale(np.asarray(shape.radii))
-        mesh.apply_scale(scale)
-        return _stl_geometry(*_mesh_to_stl(mesh.vertices, mesh.faces, budget))
-    mesh_path = geom.meshPath
-    if mesh_path and os.path.isfile(mesh_path):
-        try:
-            converted = _mesh_file_to_stl(os.path.realpath(mesh_path), tuple(scale.tolist()),
-                                          budget)
-        except Exception as exc:  # noqa: BLE001 - any loader failure: fall back to coal's copy
-            warnings.warn(f"replay: cannot read mesh {mesh_path!r} ({exc}); "
-                          "drawing the collision copy", stacklevel=4)
-        else:
-            return _stl_geometry(*converted)
-    if isinstance(shape, coal.BVHModelBase) and shape.num_tris > 0:
-        # Pinocchio's loader has already scaled these vertices.
-        vertices = np.asarray(shape.vertices(), dtype=float)
-        faces = np.array([[t[0], t[1], t[2]] for t in
-                          (shape.tri_indices(i) for i in range(shape.num_tris))])
-        return _stl_geometry(*_mesh_to_stl(vertices, faces, budget))
-    return None
-
-
-def _stl_geometry(stl: bytes, bounds: tuple):
-    import meshcat.geometry as mg
-
-    return mg.StlMeshGeometry.from_stream(io.BytesIO(stl)), np.array(bounds)
-
-
-@functools.lru_cache(maxsize=512)
-def _mesh_file_to_stl(path: str, scale: tuple, budget: int = MESH_FACE_BUDGET
-                      ) -> tuple[bytes, tuple]:
-    """Binary STL of a mesh file (any format trimesh reads), scaled and thinned. Cached."""
-    import trimesh
-
-    mesh = trimesh.load(path, force="mesh", process=False)
-    vertices = np.asarray(mesh.vertices, dtype=float) * np.asarray(scale)
-    return _mesh_to_stl(vertices, np.asarray(mesh.faces), budget)
-
-
-def _mesh_to_stl(vertices: np.ndarray, faces: np.ndarray,
-                 budget: int = MESH_FACE_BUDGET) -> tuple[bytes, tuple]:
-    """Binary STL (facet normals from the winding) and the mesh's bounds (lo, hi)."""
-    import trimesh
-
-    vertices, faces = _decimate(np.asarray(vertices, dtype=float),
-                                np.asarray(faces, dtype=np.int64), budget)
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    mesh.update_faces(mesh.area_faces > 1e-14)
-    mesh.remove_unreferenced_vertices()
-    if len(mesh.faces) == 0:
-        raise ValueError("the mesh has no triangle")
-    return mesh.export(file_type="stl"), tuple(map(tuple, mesh.bounds.tolist()))
-
-
-def _decimate(vertices: np.ndarray, faces: np.ndarray, budget: int):
-    """Vertex clustering: merge vertices on a grid until at most ``budget`` faces remain."""
-    if len(faces) <= budget:
-        return vertices, faces
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    cell = max(math.sqrt(2.0 * float(area.sum()) / budget) * 0.5, 1e-6)
-    for _ in range(40):
-        keys = np.floor(vertices / cell).astype(np.int64)
-        _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-        cluster = cluster.reshape(-1)
-        merged = np.zeros((counts.size, 3))
-        np.add.at(merged, cluster, vertices)
-        merged /= counts[:, None]
-        new_faces = cluster[faces]
-        keep = ((new_faces[:, 0] != new_faces[:, 1]) & (new_faces[:, 1] != new_faces[:, 2])
-                & (new_faces[:, 2] != new_faces[:, 0]))
-        new_faces = new_faces[keep]
-        _, first = np.unique(np.sort(new_faces, axis=1), axis=0, return_index=True)
-        new_faces = new_faces[np.sort(first)]
-        if len(new_faces) <= budget:
-            break
-        cell *= 1.15
-    return merged, new_faces
-
-
-def _payload_geometry(shape: Mapping):
-    """Meshcat geometry, bounds (2, 3) [m] and RGBA colour of the payload shape dict."""
-    import meshcat.geometry as mg
-
-    if not isinstance(shape, Mapping) or "type" not in shape:
-        raise InvalidValue("payload_shape", shape, "expected a dict with a 'type' key, "
-                           "e.g. {'type': 'box', 'size': [0.3, 0.2, 0.1]}")
-    kind = shape["type"]
-    if kind not in PAYLOAD_SHAPES:
-        raise InvalidValue("payload_shape.type", kind,
-                           f"expected one of {', '.join(map(repr, PAYLOAD_SHAPES))}")
-    for key in PAYLOAD_SHAPES[kind]:
-        if key not in shape:
-            raise InvalidValue(f"payload_shape.{key}", None,
-                               f"missing: a {kind} needs {', '.join(PAYLOAD_SHAPES[kind])}")
-    color = _payload_color(shape.get("color", PAYLOAD_COLOR))
-    if kind == "box":
-        size = _numbers("payload_shape.size", shape["size"])
-        if size.size != 3:
-            raise ShapeError("payload_shape.size", (3,), (size.size,))
-        _check_positive("payload_shape.size", size)
-        return mg.Box(size.tolist()), _box_bounds(*(0.5 * size)), color
-    radius = _numbers("payload_shape.radius", shape["radius"], 1)[0]
-    if kind == "sphere":
-        return mg.Sphere(radius), _box_bounds(radius), color
-    length = _numbers("payload_shape.length", shape["length"], 1)[0]
-    return _cylinder(length, radius), _box_bounds(radius, radius, 0.5 * length), color
-
-
-def _numbers(field: str, value, size: int | None = None) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise InvalidValue(field, value, "expected numbers") from None
-    if size is not None and arr.size != size:
-        raise ShapeError(field, (size,) if size > 1 else "a number", (arr.size,))
-    if size == 1:
-        _check_positive(field, arr)
-    return arr
-
-
-def _payload_color(value) -> tuple:
-    arr = _numbers("payload_shape.color", value)
-    if arr.size not in (3, 4) or not np.all((arr >= 0) & (arr <= 1)):
-        raise InvalidValue("payload_shape.color", value, "expected [r, g, b] or [r, g, b, a] "
-                           "in [0, 1]")
-    return tuple(float(c) for c in arr) + ((1.0,) if arr.size == 3 else ())
+    return joint, placement, z_cylinder(length, radius), box_bounds(radius, radius, 0.5 * length)
 
 
 # --------------------------------------------------------------------------- camera
@@ -598,16 +415,6 @@ def hex_color(rgb) -> int:
     return _hex(rgb)
 
 
-def z_cylinder(length: float, radius: float):
-    """A meshcat cylinder centred on the origin, its axis along z [m]."""
-    return _cylinder(length, radius)
-
-
-def payload_geometry(shape: Mapping):
-    """Meshcat geometry, bounds (2, 3) [m] and RGBA colour of a payload shape dict."""
-    return _payload_geometry(shape)
-
-
 # --------------------------------------------------------------------------- checks
 def _check_times(times) -> np.ndarray:
     arr = np.asarray(times, dtype=float)
@@ -664,11 +471,6 @@ def _check_placements(placements, n: int) -> np.ndarray:
         raise InvalidValue(f"payload_placements[{k}]", arr[k].round(6).tolist(),
                            "expected a rigid transform (orthonormal rotation, last row 0 0 0 1)")
     return arr
-
-
-def _check_positive(field: str, values: np.ndarray) -> None:
-    if not np.all(np.isfinite(values) & (values > 0)):
-        raise InvalidValue(field, values.tolist(), "lengths must be finite and > 0 [m]")
 
 
 def _frame_indices(times: np.ndarray, fps: float) -> np.ndarray:
