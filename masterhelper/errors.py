@@ -151,3 +151,19 @@ class MissingDependency(MasterHelperError, ImportError):
     def __init__(self, package: str, purpose: str):
         self.package, self.purpose = package, purpose
         super().__init__(f"{purpose} needs the {package!r} package: pip install {package}")
+
+
+class DuplicateName(MasterHelperError):
+    """A second registration under a name a registry already holds.
+
+    Attributes:
+        registry: What the registry holds, e.g. ``"allocator"``.
+        name: The name registered twice.
+        existing: The class registered first (kept).
+    """
+
+    def __init__(self, registry: str, name: str, existing: object):
+        self.registry, self.name, self.existing = registry, name, existing
+        where = getattr(existing, "__module__", "?") + "." + getattr(existing, "__qualname__", "?")
+        super().__init__(f"{registry} {name!r} is already registered (by {where}); "
+                         "choose another name")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from masterhelper.app.cli import main
+from masterhelper.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"

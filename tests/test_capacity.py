@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from masterhelper.app import capacity as cap
-from masterhelper.app.cli import main
 from masterhelper.app.runner import reference_for, run
 from masterhelper.app.scenario import load
+from masterhelper.cli import main
 
 #: Unmet torque [N m] a run may show and still count as "nothing unmet" (round-off).
 RUN_UNMET_TOL = 1e-6

@@ -11,10 +11,10 @@ import json
 import numpy as np
 import pytest
 
-from masterhelper.app.cli import main
 from masterhelper.app.compare import compare
 from masterhelper.app.runner import VERIFY_TOLERANCE, run, verify
 from masterhelper.app.scenario import load
+from masterhelper.cli import main
 from masterhelper.control import (
     REGISTRY,
     BaselineController,

@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from masterhelper.app.cli import main
 from masterhelper.app.outputs import load_log
+from masterhelper.cli import main
 
 
 def _cli(*args, **kw):

@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from masterhelper.app.cli import main
 from masterhelper.app.runner import run
+from masterhelper.cli import main
 
 from conftest import ROOT
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from masterhelper.app import scenario
-from masterhelper.app.cli import main
 from masterhelper.app.runner import VERIFY_TOLERANCE, run, verify
+from masterhelper.cli import main
 
 from conftest import ROOT
 

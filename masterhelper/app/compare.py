@@ -6,13 +6,13 @@ Each allocator drives the same closed chain along the same reference;
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from ..control.allocator import allocator_names
 from .outputs import staged_dir, summarize, write_bytes, write_json
-from .progress import text_progress
 from .runner import reference_for, simulator_for
 from .scenario import Scenario
 
@@ -33,14 +33,16 @@ COLUMNS = [
 
 
 def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
-            progress: bool = True) -> tuple[list[dict], list[Path]]:
+            progress: Callable[[int, int], None] | None = None
+            ) -> tuple[list[dict], list[Path]]:
     """Run each allocator on the scenario; write compare.json and compare.png.
 
     Args:
         scenario: The scenario.
         out_dir: Folder for compare.json and compare.png (written whole).
         allocators: Names to run; every registered allocator if None.
-        progress: Show a progress line per allocator.
+        progress: Called as ``progress(k, n)`` over every allocator's control steps
+            together (one line for the whole comparison); None (or False): none.
 
     Returns:
         ``(rows, files)``: one dict per allocator (keys as in :data:`COLUMNS`),
@@ -49,8 +51,12 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
     """
     ref = reference_for(scenario)
     rows = []
-    for name in allocators or allocator_names():
-        report = text_progress(f"{scenario.name} / {name}") if progress else None
+    names = list(allocators or allocator_names())
+    for i, name in enumerate(names):
+        report = None
+        if progress:
+            def report(k: int, n: int, i: int = i) -> None:
+                progress(i * n + k, len(names) * n)
         log = simulator_for(scenario, name).run(ref, progress=report)
         s = summarize(scenario=scenario.name, allocator=name, team=scenario.team, log=log,
                       control_dt=scenario.control_dt, sim_dt=scenario.sim_dt, wall_time_s=0.0,

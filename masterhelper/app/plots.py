@@ -18,13 +18,11 @@ joint torques, or absolute-angle torques as in the paper). Figures are built
 with the object-oriented API on the Agg canvas (no pyplot, no display, no
 global state) and each file is written atomically.
 
-Length: about 440 lines, a little over the house's 400: every figure of a run
-shares the same axes helpers and styles.
+The axes helpers the figures share are :mod:`masterhelper.figures`.
 """
 
 from __future__ import annotations
 
-import io
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,25 +34,34 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from ..errors import ShapeError
+from ..figures import (
+    HEAD_HEIGHT,
+    ROW_HEIGHT,
+    WIDTH,
+    auto_scale,
+    column,
+    finish_time_axis,
+    heading,
+    note,
+    png_bytes,
+    set_time_limits,
+    titled,
+)
 from ..model.team import Team
 from ..sim.log import Log
 from .outputs import write_bytes
 
-#: Resolution of the written PNGs [dots per inch].
-DPI = 110
+
+def save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` to ``path`` atomically (rendered in memory, then renamed in)."""
+    return write_bytes(path, png_bytes(fig))
+
 #: Up to this many helpers, the helper figure is a grid (a column per helper, a
 #: row per joint); with more, one row per helper with its joints overlaid.
 MAX_GRID_HELPERS = 3
 #: An unmet torque norm below this [N m] is round-off: the team met the demand.
 UNMET_ROUNDOFF = 1e-6
-#: A positive series spanning more than this ratio is drawn on a log axis.
-LOG_RANGE = 100.0
-#: A log axis shows at most this many decades below the series' maximum.
-LOG_DECADES = 4
 
-WIDTH = 9.0  # [in]
-ROW_HEIGHT = 1.9  # [in] per subplot row
-HEAD_HEIGHT = 1.3  # [in] for the title and the legend
 
 APPLIED = dict(color="C0", lw=1.8)
 REQUIRED = dict(color="C3", lw=1.2, ls="--")
@@ -99,7 +106,7 @@ def write_plots(log: Log, team: Team, out_dir: str | os.PathLike, *,
     figures.append(("loads.png", _loads_figure(log, head)))
     paths = []
     for name, fig in figures:
-        paths.append(_save(fig, out / name))
+        paths.append(save(fig, out / name))
     return paths
 
 
@@ -107,7 +114,7 @@ def write_plots(log: Log, team: Team, out_dir: str | os.PathLike, *,
 def _master_figure(log: Log, team: Team, head: str) -> Figure:
     arm = team.arms[0]
     t = log.t
-    fig, axes = _column(arm.nv)
+    fig, axes = column(arm.nv)
     for j, ax in enumerate(axes):
         saturated = log.saturated[0][:, j]
         _shade(ax, t, saturated)
@@ -116,15 +123,15 @@ def _master_figure(log: Log, team: Team, head: str) -> Figure:
         _limits(ax, arm.torque_limit, j, LIMIT)
         ax.set_ylabel(_tau_label(arm.limit_coordinates, j))
         if arm.torque_limit is not None:
-            _note(ax, _saturation_text(t, saturated))
-    _finish_time_axis(axes, t)
+            note(ax, _saturation_text(t, saturated))
+    finish_time_axis(axes, t)
     handles = [Line2D([], [], **APPLIED, label="applied"),
                Line2D([], [], **REQUIRED, label="required (carrying the object alone)")]
     if arm.torque_limit is not None:
         handles += [Line2D([], [], **LIMIT, label="± limit"),
                     Patch(**SATURATED, label="at the limit (clipped)")]
     fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), frameon=False)
-    fig.suptitle(_title(head, f"master arm '{arm.name}': torques "
+    fig.suptitle(titled(head, f"master arm '{arm.name}': torques "
                                f"{_coordinates(arm.limit_coordinates)} against its limits"))
     return fig
 
@@ -135,7 +142,7 @@ def _helper_figure(log: Log, team: Team, head: str) -> Figure:
         fig = _helper_grid(log, team, helpers)
     else:
         fig = _helper_rows(log, team, helpers)
-    fig.suptitle(_title(head, "helpers: applied torque and own zero-payload torque; "
+    fig.suptitle(titled(head, "helpers: applied torque and own zero-payload torque; "
                               "the gap is the help given"))
     return fig
 
@@ -167,12 +174,12 @@ def _helper_grid(log: Log, team: Team, helpers: Sequence[int]) -> Figure:
             ax.plot(t, tau[:, j], **APPLIED)
             ax.plot(t, own[:, j], **ZERO_PAYLOAD, zorder=3)
             ax.set_ylabel(_tau_label(arm.limit_coordinates, j))
-            _note(ax, f"max help {np.abs(tau[:, j] - own[:, j]).max(initial=0.0):.3g} N m")
+            note(ax, f"max help {np.abs(tau[:, j] - own[:, j]).max(initial=0.0):.3g} N m")
             ax.grid(alpha=0.3)
-        _heading(grid[0, c], f"helper {c + 1}: '{arm.name}'")
+        heading(grid[0, c], f"helper {c + 1}: '{arm.name}'")
         grid[arm.nv - 1, c].set_xlabel("t [s]")
         grid[arm.nv - 1, c].xaxis.set_tick_params(labelbottom=True)
-    _set_time_limits(grid.ravel(), t)
+    set_time_limits(grid.ravel(), t)
     handles = [Line2D([], [], **APPLIED, label="applied"),
                Line2D([], [], **ZERO_PAYLOAD, label="own zero-payload torque"),
                Patch(**HELP, label="help (the deficit handed on)")]
@@ -192,7 +199,7 @@ def _helper_rows(log: Log, team: Team, helpers: Sequence[int]) -> Figure:
     """A row per helper, its joints overlaid in distinct colours."""
     t = log.t
     n = max(team.arms[i].nv for i in helpers)
-    fig, axes = _column(len(helpers), width=WIDTH + 1.6, row_height=2.1)
+    fig, axes = column(len(helpers), width=WIDTH + 1.6, row_height=2.1)
     for ax, i in zip(axes, helpers):
         arm = team.arms[i]
         tau, own = log.tau_limited[i], _in_limit_coordinates(arm, log.zero_payload[i])
@@ -207,8 +214,8 @@ def _helper_rows(log: Log, team: Team, helpers: Sequence[int]) -> Figure:
         text = f"max help {help_:.3g} N m"
         if arm.torque_limit is not None and log.saturated[i].any():
             text += f"; at a limit {100 * log.saturated[i].any(axis=1).mean():.0f} % of the time"
-        _note(ax, text)
-    _finish_time_axis(axes, t)
+        note(ax, text)
+    finish_time_axis(axes, t)
     onsets = _mark_master_onsets(log, team, axes, axes[0])
     joints = [Line2D([], [], color=_joint_color(j), lw=1.5, label=f"joint {j + 1}")
               for j in range(n)]
@@ -245,31 +252,31 @@ def _mark_master_onsets(log: Log, team: Team, axes, label_ax) -> bool:
 
 def _tracking_figure(log: Log, head: str) -> Figure:
     t = log.t
-    fig, (top, bottom) = _column(2, row_height=2.6)
+    fig, (top, bottom) = column(2, row_height=2.6)
     pos_mm, rot_mrad = 1e3 * log.position_error, 1e3 * log.orientation_error
     top.plot(t, pos_mm, color="C0", lw=1.5, label="position error ‖p − p_d‖ [mm]")
     top.plot(t, rot_mrad, color="C3", lw=1.5, ls="--",
              label="orientation error ‖log(R_dᵀR)‖ [mrad]")
-    _auto_scale(top, pos_mm, rot_mrad)
+    auto_scale(top, pos_mm, rot_mrad)
     top.set_ylabel("object error [mm], [mrad]")
-    _heading(top, "object tracking error")
+    heading(top, "object tracking error")
     top.legend(loc="lower right", fontsize=8)
-    _note(top, f"max {_peak(pos_mm):.3g} mm, {_peak(rot_mrad):.3g} mrad")
+    note(top, f"max {_peak(pos_mm):.3g} mm, {_peak(rot_mrad):.3g} mrad")
 
     bottom.plot(t, log.residual_position, color="C2", lw=1.5)
-    _auto_scale(bottom, log.residual_position)
+    auto_scale(bottom, log.residual_position)
     bottom.set_ylabel("constraint residual [m]")
-    _heading(bottom, "closed-chain residual: largest tool–grasp gap")
-    _note(bottom, f"max {_peak(log.residual_position):.3g} m "
+    heading(bottom, "closed-chain residual: largest tool–grasp gap")
+    note(bottom, f"max {_peak(log.residual_position):.3g} m "
                   f"(orientation gap max {_peak(log.residual_orientation):.3g} rad)")
-    _finish_time_axis([top, bottom], t)
-    fig.suptitle(_title(head, "object tracking"))
+    finish_time_axis([top, bottom], t)
+    fig.suptitle(titled(head, "object tracking"))
     return fig
 
 
 def _loads_figure(log: Log, head: str) -> Figure:
     t = log.t
-    fig, axes = _column(4, row_height=2.0)
+    fig, axes = column(4, row_height=2.0)
     _tension_axes(axes[0], log)
     series = [(log.force_imbalance, "imbalance F [N]", "C0",
                "load share: largest force departure from an equal share over the arms"),
@@ -281,15 +288,15 @@ def _loads_figure(log: Log, head: str) -> Figure:
         roundoff = y is log.unmet and _peak(y) < UNMET_ROUNDOFF
         ax.plot(t, y, color=color, lw=0.7 if roundoff else 1.5)
         ax.set_ylabel(label)
-        _heading(ax, what)
+        heading(ax, what)
         unit = label[label.index("[") + 1:-1]
         if roundoff:
-            _note(ax, f"max {_peak(y):.2g} {unit}: round-off, every demand was met")
+            note(ax, f"max {_peak(y):.2g} {unit}: round-off, every demand was met")
         else:
-            _note(ax, f"max {_peak(y):.3g} {unit}")
-    _auto_scale(axes[3], log.unmet, force_log=True)
-    _finish_time_axis(axes, t)
-    fig.suptitle(_title(head, "internal forces and unmet torque"))
+            note(ax, f"max {_peak(y):.3g} {unit}")
+    auto_scale(axes[3], log.unmet, force_log=True)
+    finish_time_axis(axes, t)
+    fig.suptitle(titled(head, "internal forces and unmet torque"))
     return fig
 
 
@@ -301,9 +308,9 @@ def _tension_axes(ax, log: Log) -> None:
     """Each member's tension (virtual linkage), with the zero line."""
     tensions = log.tensions if log.tensions is not None else np.zeros((len(log.t), 0))
     ax.set_ylabel("tension [N]")
-    _heading(ax, "virtual-linkage member tension (> 0 pulls apart, < 0 squeezes)")
+    heading(ax, "virtual-linkage member tension (> 0 pulls apart, < 0 squeezes)")
     if not tensions.shape[1]:
-        _note(ax, "no members (one grasp, or grasps without a linkage)")
+        note(ax, "no members (one grasp, or grasps without a linkage)")
         return
     ax.axhline(0.0, color="0.5", lw=0.8)
     labels = [f"member {x}" for x in log.members] or \
@@ -314,30 +321,15 @@ def _tension_axes(ax, log: Log) -> None:
                 label=labels[k])
     if not many:
         ax.legend(fontsize=7, loc="upper left", ncols=min(3, tensions.shape[1]))
-    _note(ax, f"range {tensions.min():.3g} … {tensions.max():.3g} N"
+    note(ax, f"range {tensions.min():.3g} … {tensions.max():.3g} N"
           if tensions.size else "no samples")
 
 
 # ------------------------------------------------------------------ helpers
-def _column(rows: int, width: float = WIDTH, row_height: float = ROW_HEIGHT):
-    """A figure with ``rows`` stacked axes sharing the time axis."""
-    fig = Figure(figsize=(width, HEAD_HEIGHT + row_height * rows), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
-    return fig, list(axes)
 
 
-def _finish_time_axis(axes, t: np.ndarray) -> None:
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    _set_time_limits(axes, t)
 
 
-def _set_time_limits(axes, t: np.ndarray) -> None:
-    if len(t) > 1 and t[-1] > t[0]:
-        for ax in axes:
-            ax.set_xlim(t[0], t[-1])
 
 
 def _shade(ax, t: np.ndarray, mask: np.ndarray) -> None:
@@ -393,14 +385,8 @@ def _joint_color(j: int) -> str:
     return f"C{j % 10}"
 
 
-def _note(ax, text: str) -> None:
-    """A small caption at the axes' top right, outside the data."""
-    ax.set_title(text, loc="right", fontsize=8, color="0.25")
 
 
-def _heading(ax, text: str) -> None:
-    """What an axes shows, at its top left."""
-    ax.set_title(text, loc="left", fontsize=10)
 
 
 def _peak(y: np.ndarray) -> float:
@@ -409,60 +395,8 @@ def _peak(y: np.ndarray) -> float:
     return float(np.abs(y).max()) if y.size else 0.0
 
 
-def _auto_scale(ax, *series: np.ndarray, force_log: bool = False) -> None:
-    """A log y axis if the positive values span more than :data:`LOG_RANGE`
-    (or always, with ``force_log``).
-
-    Zeros and negatives are masked on the log axis; a series with no positive
-    value keeps the linear axis.
-    """
-    values = np.concatenate([np.asarray(s, float).ravel() for s in series]) if series else []
-    positive = values[np.isfinite(values) & (values > 0)] if len(values) else values
-    if len(positive) == 0:
-        return
-    top, low = float(positive.max()), float(positive.min())
-    if top / low <= LOG_RANGE and not force_log:
-        return
-    ax.set_yscale("log", nonpositive="mask")
-    ax.set_ylim(max(low, top * 10.0**-LOG_DECADES) / 1.5, top * 3.0)
 
 
-def _title(head: str, what: str) -> str:
-    return f"{head}\n{what}" if head else what
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` to ``path`` atomically (rendered in memory, then renamed in)."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
-    return write_bytes(path, buf.getvalue())
 
-
-def write_estimate_plot(path: str | os.PathLike, t: np.ndarray, history: list,
-                        true_payload, *, title: str = "") -> Path:
-    """The adaptive variant's payload estimate over time next to the true value.
-
-    Args:
-        path: The PNG to write.
-        t: Log times, shape (N,) [s].
-        history: Per control step, ``[mass kg, com x, y, z m]`` of the estimate (in O).
-        true_payload: The plant's payload (``mass``, ``com``).
-        title: Prefix of the figure's title.
-    """
-    H = np.asarray(history, dtype=float)[: len(t)]
-    tt = t[: len(H)]
-    fig, axes = _column(2, row_height=2.2)
-    axes[0].plot(tt, H[:, 0], color="C0", lw=1.5, label="estimate")
-    axes[0].axhline(true_payload.mass, color="k", ls="--", lw=1, label="true (plant)")
-    axes[0].set_ylabel("mass [kg]")
-    axes[0].legend(fontsize=8, loc="lower right")
-    _note(axes[0], f"end: {H[-1, 0]:.3g} kg, true {true_payload.mass:.3g} kg "
-                   f"({100 * (H[-1, 0] / true_payload.mass - 1):+.1f} %)")
-    for k, axis in enumerate("xyz"):
-        axes[1].plot(tt, 1e3 * H[:, 1 + k], color=f"C{k + 1}", lw=1.2, label=f"com {axis}")
-        axes[1].axhline(1e3 * true_payload.com[k], color=f"C{k + 1}", ls="--", lw=0.8)
-    axes[1].set_ylabel("centre of mass in O [mm]")
-    axes[1].legend(fontsize=8, loc="lower right", ncol=3)
-    _finish_time_axis(axes, tt)
-    fig.suptitle(_title(title.strip(), "adaptive payload estimate (dashed: true)"))
-    return _save(fig, Path(path))

@@ -8,7 +8,6 @@ reference accelerations. ``run`` simulates and writes the outputs.
 
 from __future__ import annotations
 
-import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,79 +15,30 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.allocator import make_controller
-from ..control.robust import AdaptivePayload, SlidingFeedback
 from ..control.state import ReferenceSample, TeamState
-from ..motion.planning import Reference, plan
 from ..sim.closed_chain import ClosedChain
 from ..sim.log import Log
-from ..sim.plants import make_plant, make_sensor
+from ..sim.plants import plant_engine
 from ..sim.simulator import Simulator
+from .assemble import (
+    chain_for,
+    controller_for,
+    plant_for,
+    reference_for,
+    robust_for,
+    simulator_for,
+    variant_for,
+)
+from .interrupt import Interrupt
+from .order import resolve_order
 from .outputs import check_writable, save_log, staged_dir, summarize, write_bytes, write_json
+from .replay import write_replay_html
 from .scenario import Scenario
 
+__all__ = ["VERIFY_TOLERANCE", "RunResult", "chain_for", "controller_for", "model_summary",
+           "plant_for", "reference_for", "robust_for", "run", "simulator_for", "verify"]
+
 VERIFY_TOLERANCE = 1e-8
-
-
-#: Allocators with a master model that ``control.robust = "adaptive"`` can adapt.
-ADAPTIVE_ALLOCATORS = ("master-helper", "master-only")
-
-
-def robust_for(scenario: Scenario, allocator: str) -> str:
-    """The robust variant a run of ``allocator`` uses: the scenario's, except that
-    "adaptive" applies to the cascade allocators only (others run without it)."""
-    if scenario.robust == "adaptive" and allocator not in ADAPTIVE_ALLOCATORS:
-        return "none"
-    return scenario.robust
-
-
-def controller_for(scenario: Scenario, allocator: str | None = None):
-    """The scenario's controller (or another allocator on the same team), with the
-    scenario's options for that allocator and its robust variant (``control.robust``)."""
-    name = allocator or scenario.allocator
-    options = scenario.allocator_options(name)
-    variant = robust_for(scenario, name)
-    squeeze = scenario.squeeze_N  # control.squeeze_N, every allocator (Allocator.set_squeeze)
-    if variant == "sliding":
-        feedback = SlidingFeedback(scenario.team, scenario.kp, scenario.kd,
-                                   **scenario.robust_options)
-        return make_controller(scenario.team, name, feedback=feedback, squeeze_N=squeeze,
-                               squeeze_hold=scenario.control_dt,
-                               **options)
-    if variant == "adaptive":
-        inner = make_controller(scenario.team, name, scenario.kp, scenario.kd,
-                                squeeze_N=squeeze,
-                               squeeze_hold=scenario.control_dt, **{**options, "reference": True})
-        return AdaptivePayload(inner, scenario.control_dt, **scenario.robust_options)
-    return make_controller(scenario.team, name, scenario.kp, scenario.kd, squeeze_N=squeeze,
-                               squeeze_hold=scenario.control_dt,
-                           **options)
-
-
-def chain_for(scenario: Scenario) -> ClosedChain:
-    """The closed chain of the scenario's nominal team (the controller's model)."""
-    return ClosedChain(scenario.team, baumgarte=scenario.baumgarte)
-
-
-def plant_for(scenario: Scenario):
-    """The scenario's plant: its engine, simulating the team as ``[plant]`` says."""
-    return make_plant(scenario.team, scenario.plant, sim_dt=scenario.sim_dt,
-                      baumgarte=scenario.baumgarte)
-
-
-def simulator_for(scenario: Scenario, allocator: str | None = None) -> Simulator:
-    """The scenario's plant driven by its controller (or ``allocator``), at the
-    scenario's rates, the controller reading through the scenario's sensor."""
-    return Simulator(plant_for(scenario), controller_for(scenario, allocator),
-                     scenario.control_dt, scenario.sim_dt, max_residual=scenario.max_residual,
-                     sensor=make_sensor(scenario.team, scenario.plant))
-
-
-def reference_for(scenario: Scenario, times: np.ndarray | None = None) -> Reference:
-    """The scenario's joint references at the control instants (or ``times``)."""
-    if times is None:
-        times = scenario.sample_times()
-    return plan(scenario.team, scenario.trajectory, times)
 
 
 def verify(scenario: Scenario, allocator: str | None = None, states: int = 50,
@@ -136,24 +86,14 @@ def verify(scenario: Scenario, allocator: str | None = None, states: int = 50,
 
 def model_summary(scenario: Scenario, allocator: str, sim: Simulator) -> dict:
     """The summary's account of the plant against the model: ``plant`` (every
-    ``[plant]`` parameter as run, defaults included), ``robust`` (the variant and
-    its settings) and, for the adaptive variant, ``payload_estimate`` at the end."""
-    plant = scenario.plant.as_dict()
-    if scenario.plant.engine == "mujoco":
-        plant["mujoco"] = sim.plant.settings()
-    variant = robust_for(scenario, allocator)
-    out = {"plant": plant,
-           "robust": {"variant": variant,
-                      **(scenario.robust_options if variant != "none" else {})}}
-    ctrl = sim.controller
-    if isinstance(ctrl, AdaptivePayload):
-        est, true = ctrl.payload_estimate(), sim.plant.team.payload
-        out["payload_estimate"] = {
-            "mass_kg": float(est.mass), "com_m": [float(x) for x in est.lever],
-            "rotational_inertia_kgm2": [[float(x) for x in row] for row in est.inertia],
-            "true_mass_kg": float(true.mass), "true_com_m": [float(x) for x in true.com],
-            "model_mass_kg": float(scenario.team.payload.mass),
-            "mass_error_percent": float(100 * (est.mass - true.mass) / true.mass)}
+    ``[plant]`` parameter as run, defaults included, and what the engine reports),
+    ``robust`` (the variant and its settings) and what the variant reports (the
+    adaptive one: ``payload_estimate`` at the end)."""
+    plant = {**scenario.plant.as_dict(), **plant_engine(scenario.plant.engine).report(sim.plant)}
+    variant = variant_for(scenario, allocator)
+    settings = scenario.robust_options if variant.name == scenario.robust else {}
+    out = {"plant": plant, "robust": {"variant": variant.name, **settings}}
+    out.update(variant.report(sim.controller, sim.plant.team, scenario.team))
     return out
 
 
@@ -165,38 +105,6 @@ class RunResult:
     summary: dict
     log: Log
     files: list[Path]
-
-
-class _Interrupt:
-    """Turns SIGINT and SIGTERM (what ``timeout``, batch schedulers and Dask send)
-    into a polled flag while a run is going, so the log so far is kept and written.
-
-    In a thread other than the main one (a Dask worker's task) signals are left alone.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self):
-        self.flag = False
-        self._old = {}
-
-    def __enter__(self):
-        for signum in self.SIGNALS:
-            try:
-                self._old[signum] = signal.signal(signum, self._handle)
-            except ValueError:  # not the main thread: leave the signals alone
-                break
-        return self
-
-    def _handle(self, signum, frame):
-        self.flag = True
-
-    def __exit__(self, *exc):
-        for signum, old in self._old.items():
-            if old is not None:  # None: a handler not installed from Python
-                signal.signal(signum, old)
-        self._old = {}
-        return False
 
 
 def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | None = None,
@@ -220,15 +128,12 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
         out_dir = scenario.output_dir or Path("runs") / scenario.name
     out_dir = Path(out_dir)
     check_writable(out_dir)  # fail before minutes of simulation
-    order_search = None
-    if scenario.order_auto:  # control.order = "auto": the best master-helper order
-        from .capacity import resolve_order
-
-        scenario, order_search = resolve_order(scenario)
+    # control.order = "auto": the best master-helper order (else the scenario as it is)
+    scenario, order_search = resolve_order(scenario)
     ref = reference_for(scenario)
     sim = simulator_for(scenario, allocator)
     start = time.perf_counter()
-    with _Interrupt() as stop:
+    with Interrupt() as stop:
         log = sim.run(ref, progress=progress, should_stop=lambda: stop.flag)
     wall = time.perf_counter() - start
     summary = summarize(scenario=scenario.name, allocator=allocator, team=scenario.team,
@@ -239,27 +144,23 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     summary.update(model_summary(scenario, allocator, sim))
     if order_search is not None:
         summary["order"] = order_search.as_json()
+    title = f"{scenario.name} ({allocator})"
     files = []
     with staged_dir(out_dir) as tmp:
         files.append(write_json(tmp / "summary.json", summary))
-        if scenario.plant.engine == "mujoco":  # the model, for MuJoCo's own viewer
-            files.append(write_bytes(tmp / "plant.xml", sim.plant.mjcf.encode()))
+        for name, data in plant_engine(scenario.plant.engine).files(sim.plant).items():
+            files.append(write_bytes(tmp / name, data))
         files.append(save_log(tmp / "log.npz", log, scenario.team,
                               scenario_path=str(scenario.path.resolve()), allocator=allocator))
         if (scenario.plots if plots is None else plots) and len(log.t) > 1:
-            from .plots import write_plots
+            from .plots import write_plots  # matplotlib takes a second to import: on use
 
-            files += write_plots(log, scenario.team, tmp,
-                                 title=f"{scenario.name} ({allocator})")
-            if isinstance(sim.controller, AdaptivePayload) and sim.controller.history:
-                from .plots import write_estimate_plot
-
-                files.append(write_estimate_plot(
-                    tmp / "payload_estimate.png", log.t, sim.controller.history,
-                    sim.plant.team.payload, title=f"{scenario.name} ({allocator})"))
+            files += write_plots(log, scenario.team, tmp, title=title)
+            figures = variant_for(scenario, allocator).figures(sim.controller, log.t,
+                                                               sim.plant.team, title)
+            for name, data in figures.items():
+                files.append(write_bytes(tmp / name, data))
         if (scenario.replay if replay is None else replay) and len(log.t) > 1:
-            from .replay import write_replay_html
-
             files.append(write_replay_html(tmp / "replay.html", scenario.team.arms,
                                            scenario.team.payload.shape, log.t, log.q,
                                            log.object_poses, title=scenario.name))

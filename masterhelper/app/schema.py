@@ -1,37 +1,29 @@
 """The scenario format: every key's type, default, unit and meaning, declared once.
 
 The loader (:mod:`masterhelper.app.scenario`) checks files against
-:data:`SCHEMA`; the README's tables are :func:`describe_schema`'s output.
-Allocator names and trajectory types come from their registries.
+:func:`schema`; the README's tables are :func:`describe_schema`'s output
+(``python -m masterhelper.app.schema``). The sections of the core format are
+:data:`CORE`; each registry adds its entries' own: a trajectory type its
+``[trajectory]`` keys, a robust variant its ``[control.<name>]``, a plant engine
+its ``[plant.<name>]``, an allocator its ``[control.options.<name>]`` options.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from ..control.allocator import allocator_names
-from ..control.robust import ADAPTIVE_DEFAULTS, SLIDING_DEFAULTS
+from ..control import REGISTRY as ALLOCATORS
+from ..control.robust import ROBUST_VARIANTS
+from ..keys import Key
 from ..motion.trajectories import TRAJECTORIES
+from ..sim import PLANTS
 from ..sim.closed_chain import DEFAULT_SIM_DT
 
-
-# ----------------------------------------------------------------- schema
-@dataclass(frozen=True)
-class Key:
-    """One scenario key: its type, default and meaning (for docs and checks)."""
-
-    #: One of "str", "float", "int", "bool", "vec3", "floats", "placement", "table", "any".
-    kind: str
-    default: object = None
-    doc: str = ""
-    required: bool = False
-    positive: bool = False
-    nonnegative: bool = False
+__all__ = ["CORE", "SCHEMA", "Key", "describe_schema", "schema"]
 
 
 _PLACEMENT_DOC = "{ xyz = [x, y, z] m, rpy = [roll, pitch, yaw] rad } (fixed axes, R = Rz Ry Rx)"
 
-SCHEMA: dict[str, dict[str, Key]] = {
+#: The core format, section by section (registries add theirs: :func:`schema`).
+CORE: dict[str, dict[str, Key]] = {
     "": {
         "name": Key("str", None, "scenario name; the file's stem if absent"),
         "description": Key("str", "", "one line shown by `masterhelper scenarios`"),
@@ -94,37 +86,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "{ type = \"cylinder\", radius, length } | { type = \"sphere\", radius } "
                      "[m]; gives a uniform inertia when none is given"),
     },
-    "trajectory": {},  # filled from the trajectory registry below
     "control": {
-        "allocator": Key("str", "master-helper", "load sharing: " + ", ".join(allocator_names())),
+        "allocator": Key("str", "master-helper", "load sharing: a registered allocator "
+                         "(README, \"Allocators\")"),
         "order": Key("any", None, "arm names, master first (default: file order), or "
                      "\"auto\": the order with the largest master-helper capacity "
                      "(`masterhelper capacity`), chosen when the scenario runs"),
         "rate_hz": Key("float", 1000.0, "control rate [Hz]", positive=True),
         "options": Key("table", {}, "allocator options, a table per allocator, e.g. "
                        "[control.options.qp] accuracy = 1e-9 (README, \"Allocators\")"),
-        "robust": Key("str", "none", "\"none\", \"sliding\" (boundary-layer variable structure on "
-                      "every arm, Remark 3) or \"adaptive\" (the master's payload estimated "
-                      "online; cascade allocators)"),
-        "sliding": Key("table", {}, "[control.sliding] gain, boundary, slope"),
-        "adaptive": Key("table", {}, "[control.adaptive] gain, slope"),
         "squeeze_N": Key("any", None, "commanded squeeze: tension added along every virtual-"
                          "linkage member [N], one number or one per member (negative "
                          "squeezes; README, \"Commanded squeeze\")"),
-    },
-    "control.sliding": {
-        "gain": Key("float", SLIDING_DEFAULTS["gain"], "k of the term -k sat(s / phi) [rad/s^2]",
-                    nonnegative=True),
-        "boundary": Key("float", SLIDING_DEFAULTS["boundary"], "boundary layer phi [rad/s]",
-                        positive=True),
-        "slope": Key("float", SLIDING_DEFAULTS["slope"],
-                     "lambda of s = (q̇ - q̇_d) + lambda (q ⊖ q_d) [1/s]", nonnegative=True),
-    },
-    "control.adaptive": {
-        "gain": Key("float", ADAPTIVE_DEFAULTS["gain"], "adaptation gain gamma (log-Cholesky "
-                    "coordinates of the payload's inertia)", positive=True),
-        "slope": Key("float", ADAPTIVE_DEFAULTS["slope"], "lambda of the sliding variable that "
-                     "drives the update [1/s]", nonnegative=True),
     },
     "simulation": {
         "dt": Key("float", DEFAULT_SIM_DT, "simulation step [s]; divides the control period",
@@ -137,8 +110,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             positive=True),
     },
     "plant": {
-        "engine": Key("str", "pinocchio", "\"pinocchio\" (the rigid closed chain) or "
-                      "\"mujoco\" (MuJoCo, welded grasps; see [plant.mujoco])"),
         "payload_mass_scale": Key("float", 1.0, "true payload mass / model mass (its "
                                   "rotational inertia scales with it)", positive=True),
         "payload_com_offset": Key("vec3", [0.0, 0.0, 0.0], "true centre of mass minus the "
@@ -160,16 +131,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "delay_steps": Key("int", 0, "control periods between a measurement and the torque "
                            "that answers it", nonnegative=True),
         "seed": Key("int", 0, "seed of the measurement noise", nonnegative=True),
-        "mujoco": Key("table", {}, "[plant.mujoco]: MuJoCo's settings (engine = \"mujoco\")"),
-    },
-    "plant.mujoco": {
-        "solref": Key("floats", None, "the welds' solref [timeconst s, dampratio] (MuJoCo's "
-                      "default (0.02, 1) if absent)"),
-        "solimp": Key("floats", None, "the welds' solimp [d0, d_width, width(, midpoint, power)] "
-                      "(MuJoCo's default if absent)"),
-        "integrator": Key("str", "implicitfast", "\"Euler\", \"RK4\", \"implicit\" or "
-                          "\"implicitfast\"; the timestep is simulation.dt"),
-        "contacts": Key("bool", False, "let the team's bodies and the payload collide"),
     },
     "output": {
         "dir": Key("str", None, "output folder (relative to the working directory); "
@@ -180,29 +141,74 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 
-def trajectory_schema() -> dict[str, Key]:
-    """The ``[trajectory]`` keys: type and duration, then every registered type's own."""
-    names = " or ".join(f'"{n}"' for n in TRAJECTORIES)
-    keys = {"type": Key("str", None, names, required=True),
-            "duration": Key("float", None, "length of the motion [s]", required=True,
-                            positive=True)}
-    for cls in TRAJECTORIES.values():
-        for k, (kind, default, doc) in cls.KEYS.items():
-            keys[k] = Key(kind, default, doc)
-    return keys
+def _choices(registry, what: str) -> str:
+    return "; ".join(f"\"{name}\" ({cls.summary})" if cls.summary else f"\"{name}\""
+                     for name, cls in registry.items()) or what
 
 
-SCHEMA["trajectory"] = trajectory_schema()
+def schema() -> dict[str, dict[str, Key]]:
+    """Every section's keys: :data:`CORE` with what the registries hold now.
+
+    ``[trajectory]`` appears once per type (``"trajectory:<type>"``: the keys of a
+    table of that type); engines and variants with keys get their own table
+    (``plant.<engine>``, ``control.<variant>``) and a key naming it.
+    """
+    out = {section: dict(keys) for section, keys in CORE.items()}
+    out["control"] = {"allocator": out["control"].pop("allocator"),
+                      "robust": Key("str", "none", "robust variant: "
+                                    + _choices(ROBUST_VARIANTS, "none")),
+                      **out["control"]}
+    for name, cls in ROBUST_VARIANTS.items():
+        if cls.KEYS:
+            out["control"][name] = Key("table", {}, f"[control.{name}] "
+                                       + ", ".join(cls.KEYS))
+    out["plant"] = {"engine": Key("str", "pinocchio", "the simulating engine: "
+                                  + _choices(PLANTS, "pinocchio")), **out["plant"]}
+    for name, cls in PLANTS.items():
+        if cls.KEYS:
+            out["plant"][name] = Key("table", {}, f"[plant.{name}]: that engine's settings "
+                                     f"(engine = \"{name}\")")
+    sections = {}
+    for section, keys in out.items():
+        sections[section] = keys
+        if section == "payload":
+            for name, cls in TRAJECTORIES.items():
+                sections[f"trajectory:{name}"] = cls.schema()
+        if section == "control":
+            for name, cls in ROBUST_VARIANTS.items():
+                if cls.KEYS:
+                    sections[f"control.{name}"] = dict(cls.KEYS)
+            for name, cls in ALLOCATORS.items():
+                if cls.OPTIONS:
+                    sections[f"control.options.{name}"] = {
+                        k: opt.as_key() for k, opt in cls.OPTIONS.items()}
+        if section == "plant":
+            for name, cls in PLANTS.items():
+                if cls.KEYS:
+                    sections[f"plant.{name}"] = dict(cls.KEYS)
+    return sections
+
+
+#: :func:`schema` with the built-in registrations (what the README documents).
+SCHEMA = schema()
+
+
+def _title(section: str) -> str:
+    if not section:
+        return "top level"
+    if section == "arms":
+        return "[[arms]]"
+    if section.startswith("trajectory:"):
+        return f"[trajectory] with type = \"{section.partition(':')[2]}\""
+    return f"[{section}]"
 
 
 def describe_schema() -> str:
     """The scenario format as Markdown tables, one per section (for the README)."""
     lines = []
-    for section, keys in SCHEMA.items():
-        title = "top level" if not section else f"[{section}]"
-        if section == "arms":
-            title = "[[arms]]"
-        lines += [f"#### {title}", "", "| key | type | default | meaning |", "|---|---|---|---|"]
+    for section, keys in schema().items():
+        lines += [f"#### {_title(section)}", "", "| key | type | default | meaning |",
+                  "|---|---|---|---|"]
         for k, spec in keys.items():
             default = "required" if spec.required else ("—" if spec.default is None
                                                           else f"`{spec.default}`")

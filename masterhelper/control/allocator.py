@@ -39,8 +39,10 @@ from typing import ClassVar
 import numpy as np
 
 from ..errors import InvalidValue, close_matches
+from ..keys import Key
 from ..model.linkage import VirtualLinkage, check_squeeze
 from ..model.team import Team
+from ..registry import Registry
 from .feedback import Feedback
 from .state import ReferenceSample, TeamState
 from .step import Step
@@ -56,10 +58,17 @@ SQUEEZE_QP_ACCURACY = 1e-10
 
 @dataclass(frozen=True)
 class Option:
-    """One allocator option: its default and meaning (the constructor validates it)."""
+    """One allocator option: its default and meaning (the constructor validates it).
+
+    The README's ``[control.options.<allocator>]`` tables are generated from these.
+    """
 
     default: object
     doc: str
+
+    def as_key(self) -> Key:
+        """The option as a documented scenario key (its value is the constructor's to check)."""
+        return Key("any", self.default, self.doc)
 
 
 class Allocator(ABC):
@@ -302,20 +311,21 @@ class Allocator(ABC):
 
 
 #: Registered allocator classes by name, in registration order.
-REGISTRY: dict[str, type[Allocator]] = {}
+REGISTRY: Registry[Allocator] = Registry("allocator", "control.allocator")
 
 
 def register_allocator(cls: type[Allocator]) -> type[Allocator]:
-    """Class decorator: make ``cls`` available under ``cls.name`` everywhere."""
-    if not cls.name:
-        raise InvalidValue("allocator.name", cls.name, "a registered allocator needs a name")
-    REGISTRY[cls.name] = cls
-    return cls
+    """Class decorator: make ``cls`` available under ``cls.name`` everywhere.
+
+    Raises:
+        DuplicateName: another allocator holds the name.
+    """
+    return REGISTRY.register(cls)
 
 
 def allocator_names() -> tuple[str, ...]:
     """Every registered allocator's name."""
-    return tuple(REGISTRY)
+    return REGISTRY.names()
 
 
 def allocator_class(name: str) -> type[Allocator]:
@@ -324,13 +334,7 @@ def allocator_class(name: str) -> type[Allocator]:
     Raises:
         InvalidValue: no such allocator (with the closest names).
     """
-    try:
-        return REGISTRY[name]
-    except (KeyError, TypeError):
-        names = allocator_names()
-        hint = close_matches(str(name), names)
-        sug = f"; did you mean {hint[0]!r}?" if hint else ""
-        raise InvalidValue("allocator", name, f"expected one of {names}{sug}") from None
+    return REGISTRY.lookup(name, "allocator")
 
 
 def check_options(name: str, options: dict) -> None:

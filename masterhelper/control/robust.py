@@ -1,4 +1,10 @@
-"""Robust variants of the cascade's feedback (Gao & Cheng 1991, Remark 3).
+"""Robust variants of the cascade's feedback (Gao & Cheng 1991, Remark 3), and their registry.
+
+A scenario's ``control.robust`` names a registered :class:`RobustVariant`
+(:func:`register_robust`): it declares its ``[control.<name>]`` keys, the
+allocators it applies to, how it builds the controller, and what it adds to a
+run's summary and output files. Built in: ``"none"`` (the allocator as is),
+``"sliding"`` and ``"adaptive"``.
 
 Computed torque is exact only with an exact model. Two answers to a wrong one:
 
@@ -18,14 +24,18 @@ Computed torque is exact only with an exact model. Two answers to a wrong one:
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from typing import ClassVar
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidValue
+from ..keys import Key
 from ..model.team import Team
-from .allocator import Allocator
+from ..registry import Registry
+from .allocator import Allocator, make_controller
 from .feedback import Feedback
 from .state import ReferenceSample, TeamState
 from .step import Step
@@ -189,3 +199,195 @@ def _number(field: str, value, *, minimum: float, strict: bool = False) -> float
         op = ">" if strict else ">="
         raise InvalidValue(field, value, f"expected a finite number {op} {minimum:g}")
     return x
+
+
+# ------------------------------------------------------------------ registry
+class RobustVariant(ABC):
+    """One ``control.robust`` value: its keys, where it applies, how it builds.
+
+    Subclasses registered with :func:`register_robust` set ``name``, ``summary``,
+    ``KEYS`` (the ``[control.<name>]`` table; empty: no table) and
+    ``ALLOCATORS`` (the allocators it applies to; None: every one), and
+    implement :meth:`build`.
+    """
+
+    #: ``control.robust`` value.
+    name: ClassVar[str] = ""
+    #: One line for the README.
+    summary: ClassVar[str] = ""
+    #: Keys of its ``[control.<name>]`` table.
+    KEYS: ClassVar[dict[str, Key]] = {}
+    #: Allocators it applies to; None: every one. Others run without it
+    #: (``compare``), and a scenario naming one of them with it is rejected.
+    ALLOCATORS: ClassVar[tuple[str, ...] | None] = None
+
+    @classmethod
+    def applies_to(cls, allocator: str) -> bool:
+        """Whether a run of ``allocator`` uses this variant (else it runs without one)."""
+        return cls.ALLOCATORS is None or allocator in cls.ALLOCATORS
+
+    @classmethod
+    def not_applicable(cls, allocator: str) -> str:
+        """Why a scenario may not pair this variant with ``allocator`` (one line)."""
+        names = " or ".join(cls.ALLOCATORS or ())
+        return f"{cls.name!r} applies to {names}, not allocator {allocator!r}"
+
+    @classmethod
+    @abstractmethod
+    def build(cls, team: Team, allocator: str, kp: Sequence[float], kd: Sequence[float], *,
+              control_dt: float, squeeze_N: Sequence[float] | None, options: dict,
+              settings: dict) -> Allocator:
+        """The controller: allocator ``allocator`` on ``team`` with this variant.
+
+        Args:
+            team: The nominal team (the controller's model).
+            allocator: A registered allocator name.
+            kp, kd: Gains per arm [1/s^2], [1/s].
+            control_dt: Control period [s] (the squeeze's hold, an update's step).
+            squeeze_N: The commanded squeeze per member [N], or None.
+            options: The allocator's options.
+            settings: This variant's ``[control.<name>]`` values (defaults filled in).
+        """
+
+    @classmethod
+    def report(cls, controller: Allocator, true_team: Team, model_team: Team) -> dict:
+        """Entries this variant adds to a run's summary (none by default)."""
+        return {}
+
+    @classmethod
+    def figures(cls, controller: Allocator, t: np.ndarray, true_team: Team,
+                title: str) -> dict[str, bytes]:
+        """PNG files this variant adds to a run's outputs, by file name (none by default)."""
+        return {}
+
+
+#: Robust variants by ``control.robust`` value, in registration order.
+ROBUST_VARIANTS: Registry[RobustVariant] = Registry("robust variant", "control.robust")
+
+
+def register_robust(cls: type[RobustVariant]) -> type[RobustVariant]:
+    """Class decorator: make ``cls`` available as ``control.robust = cls.name``.
+
+    Raises:
+        DuplicateName: another variant holds the name.
+    """
+    return ROBUST_VARIANTS.register(cls)
+
+
+def robust_variant(name: str) -> type[RobustVariant]:
+    """The variant registered as ``name``.
+
+    Raises:
+        InvalidValue: no such variant (field ``control.robust``, with close matches).
+    """
+    return ROBUST_VARIANTS.lookup(name)
+
+
+@register_robust
+class Plain(RobustVariant):
+    """The allocator as it is: PD feedback on the nominal model."""
+
+    name = "none"
+    summary = "the allocator's computed torque on the nominal model"
+
+    @classmethod
+    def build(cls, team, allocator, kp, kd, *, control_dt, squeeze_N, options, settings):
+        return make_controller(team, allocator, kp, kd, squeeze_N=squeeze_N,
+                               squeeze_hold=control_dt, **options)
+
+
+@register_robust
+class Sliding(RobustVariant):
+    """:class:`SlidingFeedback` on every arm, whatever the allocator."""
+
+    name = "sliding"
+    summary = "boundary-layer variable structure on every arm (Remark 3)"
+    KEYS = {
+        "gain": Key("float", SLIDING_DEFAULTS["gain"], "k of the term -k sat(s / phi) [rad/s^2]",
+                    nonnegative=True),
+        "boundary": Key("float", SLIDING_DEFAULTS["boundary"], "boundary layer phi [rad/s]",
+                        positive=True),
+        "slope": Key("float", SLIDING_DEFAULTS["slope"],
+                     "lambda of s = (q̇ - q̇_d) + lambda (q ⊖ q_d) [1/s]", nonnegative=True),
+    }
+
+    @classmethod
+    def build(cls, team, allocator, kp, kd, *, control_dt, squeeze_N, options, settings):
+        feedback = SlidingFeedback(team, kp, kd, **settings)
+        return make_controller(team, allocator, feedback=feedback, squeeze_N=squeeze_N,
+                               squeeze_hold=control_dt, **options)
+
+
+@register_robust
+class Adaptive(RobustVariant):
+    """:class:`AdaptivePayload` around a cascade allocator (its reference implementation)."""
+
+    name = "adaptive"
+    summary = "the master's payload estimated online (cascade allocators)"
+    KEYS = {
+        "gain": Key("float", ADAPTIVE_DEFAULTS["gain"], "adaptation gain gamma (log-Cholesky "
+                    "coordinates of the payload's inertia)", positive=True),
+        "slope": Key("float", ADAPTIVE_DEFAULTS["slope"], "lambda of the sliding variable that "
+                     "drives the update [1/s]", nonnegative=True),
+    }
+    #: Allocators with a master model to adapt.
+    ALLOCATORS = ("master-helper", "master-only")
+
+    @classmethod
+    def not_applicable(cls, allocator: str) -> str:
+        return (f"\"adaptive\" estimates the cascade master's payload; allocator {allocator!r} "
+                "has no master model (use master-helper or master-only, or robust = "
+                "\"sliding\")")
+
+    @classmethod
+    def build(cls, team, allocator, kp, kd, *, control_dt, squeeze_N, options, settings):
+        inner = make_controller(team, allocator, kp, kd, squeeze_N=squeeze_N,
+                                squeeze_hold=control_dt, **{**options, "reference": True})
+        return AdaptivePayload(inner, control_dt, **settings)
+
+    @classmethod
+    def report(cls, controller, true_team, model_team):
+        est, true = controller.payload_estimate(), true_team.payload
+        return {"payload_estimate": {
+            "mass_kg": float(est.mass), "com_m": [float(x) for x in est.lever],
+            "rotational_inertia_kgm2": [[float(x) for x in row] for row in est.inertia],
+            "true_mass_kg": float(true.mass), "true_com_m": [float(x) for x in true.com],
+            "model_mass_kg": float(model_team.payload.mass),
+            "mass_error_percent": float(100 * (est.mass - true.mass) / true.mass)}}
+
+    @classmethod
+    def figures(cls, controller, t, true_team, title):
+        if not controller.history:
+            return {}
+        return {"payload_estimate.png": estimate_figure(t, controller.history,
+                                                        true_team.payload, title=title)}
+
+
+def estimate_figure(t: np.ndarray, history: list, true_payload, *, title: str = "") -> bytes:
+    """The adaptive payload estimate over time next to the true value, as PNG bytes.
+
+    Args:
+        t: Log times, shape (N,) [s].
+        history: Per control step, ``[mass kg, com x, y, z m]`` of the estimate (in O).
+        true_payload: The plant's payload (``mass``, ``com``).
+        title: Prefix of the figure's title.
+    """
+    from ..figures import column, finish_time_axis, note, png_bytes, titled
+
+    H = np.asarray(history, dtype=float)[: len(t)]
+    tt = t[: len(H)]
+    fig, axes = column(2, row_height=2.2)
+    axes[0].plot(tt, H[:, 0], color="C0", lw=1.5, label="estimate")
+    axes[0].axhline(true_payload.mass, color="k", ls="--", lw=1, label="true (plant)")
+    axes[0].set_ylabel("mass [kg]")
+    axes[0].legend(fontsize=8, loc="lower right")
+    note(axes[0], f"end: {H[-1, 0]:.3g} kg, true {true_payload.mass:.3g} kg "
+                  f"({100 * (H[-1, 0] / true_payload.mass - 1):+.1f} %)")
+    for k, axis in enumerate("xyz"):
+        axes[1].plot(tt, 1e3 * H[:, 1 + k], color=f"C{k + 1}", lw=1.2, label=f"com {axis}")
+        axes[1].axhline(1e3 * true_payload.com[k], color=f"C{k + 1}", ls="--", lw=0.8)
+    axes[1].set_ylabel("centre of mass in O [mm]")
+    axes[1].legend(fontsize=8, loc="lower right", ncol=3)
+    finish_time_axis(axes, tt)
+    fig.suptitle(titled(title.strip(), "adaptive payload estimate (dashed: true)"))
+    return png_bytes(fig)

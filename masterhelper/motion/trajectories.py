@@ -3,10 +3,12 @@
 A trajectory gives, at time t, the world placement of O, its twist and its
 spatial acceleration, both in O (LOCAL), ``[linear; angular]``.
 
-Trajectory types are registered by name (:func:`register_trajectory`); the
-scenario schema, its documentation and the loader read :data:`TRAJECTORIES`,
-so a new type is one class with ``type_name``, ``KEYS`` and ``from_spec``
-plus the decorator.
+Trajectory types are registered by name (:func:`register_trajectory`); each
+declares its own ``[trajectory]`` keys (:meth:`Trajectory.schema`: ``type``,
+``duration`` and its ``KEYS``), which the scenario loader checks a table
+against (a key of another type is an unknown key) and the README documents.
+A new type is one class with ``type_name``, ``KEYS`` and ``from_spec`` plus the
+decorator.
 """
 
 from __future__ import annotations
@@ -20,34 +22,49 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidValue
+from ..keys import Key
+from ..registry import Registry
 
 #: Trajectory classes by their scenario ``trajectory.type``.
-TRAJECTORIES: dict[str, type[Trajectory]] = {}
+TRAJECTORIES: Registry[Trajectory] = Registry("trajectory type", "trajectory.type", "type_name")
 
 
 def register_trajectory(cls: type[Trajectory]) -> type[Trajectory]:
-    """Class decorator: make ``cls`` available as ``trajectory.type = cls.type_name``."""
-    TRAJECTORIES[cls.type_name] = cls
-    return cls
+    """Class decorator: make ``cls`` available as ``trajectory.type = cls.type_name``.
+
+    Raises:
+        DuplicateName: another type holds the name.
+    """
+    return TRAJECTORIES.register(cls)
 
 
 class Trajectory(ABC):
     """Desired motion of the object frame O in the world.
 
     Subclasses registered with :func:`register_trajectory` declare their
-    scenario keys in ``KEYS`` (name -> (schema kind, doc); all required) and
-    build themselves from the validated values in :meth:`from_spec`. A key
-    whose default is None is required for that type.
+    scenario keys in ``KEYS`` and build themselves from the validated values in
+    :meth:`from_spec`.
     """
 
     #: The scenario's ``trajectory.type`` of this class.
     type_name: ClassVar[str] = ""
-    #: Scenario keys of this type: name -> (kind as in the schema, default, doc).
-    KEYS: ClassVar[dict[str, tuple[str, object, str]]] = {}
+    #: One line for the README.
+    summary: ClassVar[str] = ""
+    #: Scenario keys of this type besides ``type`` and ``duration``.
+    KEYS: ClassVar[dict[str, Key]] = {}
+
+    @classmethod
+    def schema(cls) -> dict[str, Key]:
+        """Every key of a ``[trajectory]`` table of this type."""
+        names = " or ".join(f'"{n}"' for n in TRAJECTORIES)
+        return {"type": Key("str", None, names, required=True),
+                "duration": Key("float", None, "length of the motion [s]", required=True,
+                                positive=True),
+                **cls.KEYS}
 
     @classmethod
     def from_spec(cls, spec: dict, duration: float) -> Trajectory:
-        """Build from the validated ``[trajectory]`` table (keys of :data:`KEYS`)."""
+        """Build from the validated ``[trajectory]`` table (keys of :meth:`schema`)."""
         raise NotImplementedError
 
     #: Duration of the motion [s]; the trajectory holds its end pose afterwards.
@@ -79,11 +96,12 @@ class Sinusoid(Trajectory):
     """
 
     type_name = "sinusoid"
+    summary = "translation c + A sin(omega (t - t0)) at a fixed orientation"
     KEYS = {
-        "center": ("placement", None, "sinusoid: placement at the zero crossing"),
-        "amplitude": ("vec3", None, "sinusoid: amplitude A in world axes [m]"),
-        "omega": ("float", None, "sinusoid: angular frequency [rad/s]"),
-        "t0": ("float", 0.0, "sinusoid: time of the zero crossing [s]"),
+        "center": Key("placement", None, "placement at the zero crossing", required=True),
+        "amplitude": Key("vec3", None, "amplitude A in world axes [m]", required=True),
+        "omega": Key("float", None, "angular frequency [rad/s]", required=True),
+        "t0": Key("float", 0.0, "time of the zero crossing [s]"),
     }
 
     @classmethod
@@ -126,9 +144,10 @@ class MinimumJerk(Trajectory):
     """
 
     type_name = "min-jerk"
+    summary = "minimum-jerk move in SE(3) along the geodesic from start to goal"
     KEYS = {
-        "start": ("placement", None, "min-jerk: placement at t = 0"),
-        "goal": ("placement", None, "min-jerk: placement at t = duration"),
+        "start": Key("placement", None, "placement at t = 0", required=True),
+        "goal": Key("placement", None, "placement at t = duration", required=True),
     }
 
     @classmethod

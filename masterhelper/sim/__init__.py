@@ -1,9 +1,19 @@
-"""Simulation: plants (the Pinocchio closed chain), the control loop and its log."""
+"""Simulation: plants, the control loop and its log.
 
+Importing this package registers the built-in plant engines, in this order:
+pinocchio (:mod:`.rigid_plant`), mujoco (:mod:`.mujoco_plant`; MuJoCo itself is
+imported when a plant is built).
+"""
+
+# isort: off
+from . import rigid_plant  # noqa: F401  (registers "pinocchio", the default, first)
+from . import mujoco_plant  # noqa: F401
+# isort: on
 from .closed_chain import DEFAULT_SIM_DT, ClosedChain, baumgarte_for
 from .log import Log
 from .plant import Advance, Plant
+from .plants import PLANTS, PlantEngine, PlantParams, register_plant
 from .simulator import Simulator
 
-__all__ = ["DEFAULT_SIM_DT", "Advance", "ClosedChain", "Log", "Plant", "Simulator",
-           "baumgarte_for"]
+__all__ = ["DEFAULT_SIM_DT", "PLANTS", "Advance", "ClosedChain", "Log", "Plant", "PlantEngine",
+           "PlantParams", "Simulator", "baumgarte_for", "register_plant"]

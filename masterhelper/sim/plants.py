@@ -4,20 +4,24 @@ A scenario's ``[plant]`` table is read into :class:`PlantParams`. The plant
 simulates :func:`true_team` (the nominal team with its payload and links
 perturbed), while the controller keeps the nominal one; the sensor
 (:class:`~masterhelper.sim.sensor.Sensor`) adds noise and delay to what the
-controller reads. Plants are registered by engine name (:data:`PLANTS`); the
-defaults give exactly the nominal closed chain.
+controller reads. Plant engines are registered by name (:func:`register_plant`,
+:data:`PLANTS`); each declares its own ``[plant.<name>]`` keys. The defaults
+give exactly the nominal closed chain (engine ``"pinocchio"``,
+:mod:`masterhelper.sim.rigid_plant`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
+from ..keys import Key
 from ..model.payload import Payload
 from ..model.team import Team
-from .closed_chain import ClosedChain
+from ..registry import Registry
 from .plant import JointFriction, Plant
 from .sensor import Sensor
 
@@ -40,7 +44,8 @@ class PlantParams:
         noise_v: Velocity measurement noise, standard deviation [rad/s], >= 0.
         delay_steps: Control periods between measurement and torque, >= 0.
         seed: Seed of the measurement noise.
-        mujoco: The ``[plant.mujoco]`` settings (engine "mujoco" only).
+        options: The engine's own settings (its ``[plant.<engine>]`` table, checked
+            by :meth:`PlantEngine.check`).
     """
 
     engine: str = "pinocchio"
@@ -55,7 +60,7 @@ class PlantParams:
     noise_v: float = 0.0
     delay_steps: int = 0
     seed: int = 0
-    mujoco: dict = field(default_factory=dict)
+    options: dict = field(default_factory=dict)
 
     @property
     def friction(self) -> JointFriction:
@@ -63,11 +68,11 @@ class PlantParams:
                              self.friction_velocity)
 
     def as_dict(self) -> dict:
-        """Every parameter, for summary.json."""
+        """Every parameter but the engine's own settings, for summary.json (the engine
+        reports those, :meth:`PlantEngine.report`)."""
         out = asdict(self)
         out["payload_com_offset"] = [float(x) for x in self.payload_com_offset]
-        if self.engine != "mujoco":
-            out.pop("mujoco")
+        out.pop("options")
         return out
 
 
@@ -90,29 +95,83 @@ def true_team(team: Team, params: PlantParams) -> Team:
     return Team(arms, payload, team.grasps)
 
 
-def _pinocchio(team: Team, params: PlantParams, *, sim_dt: float, baumgarte) -> Plant:
-    return ClosedChain(true_team(team, params), baumgarte=baumgarte, friction=params.friction)
+class PlantEngine(ABC):
+    """One ``plant.engine``: its keys, how it builds the plant, what it reports.
+
+    Subclasses registered with :func:`register_plant` set ``name``, ``summary``
+    and ``KEYS`` (the engine's own ``[plant.<name>]`` table; empty: none), and
+    implement :meth:`build`; :meth:`check` validates the table's values,
+    :meth:`report` and :meth:`files` add to a run's summary and outputs.
+    """
+
+    #: ``plant.engine`` value.
+    name: ClassVar[str] = ""
+    #: One line for the README.
+    summary: ClassVar[str] = ""
+    #: Keys of its ``[plant.<name>]`` table.
+    KEYS: ClassVar[dict[str, Key]] = {}
+
+    @classmethod
+    def check(cls, given: dict) -> dict:
+        """The engine's settings from the ``[plant.<name>]`` keys given (types checked).
+
+        Raises:
+            InvalidValue: a bad value, its ``field`` the full key
+                (``plant.<name>.<key>``).
+            MissingDependency: the engine's library is not installed.
+        """
+        return dict(given)
+
+    @classmethod
+    @abstractmethod
+    def build(cls, team: Team, params: PlantParams, *, sim_dt: float,
+              baumgarte: tuple[float, float]) -> Plant:
+        """The plant simulating the nominal ``team`` perturbed by ``params``.
+
+        Args:
+            team: The nominal team.
+            params: Every ``[plant]`` value; ``params.options`` is :meth:`check`'s result.
+            sim_dt: Simulation step [s].
+            baumgarte: Constraint stabilisation gains [Kp 1/s^2, Kd 1/s].
+        """
+
+    @classmethod
+    def report(cls, plant: Plant) -> dict:
+        """Entries the engine adds to the summary's ``plant`` table (none by default)."""
+        return {}
+
+    @classmethod
+    def files(cls, plant: Plant) -> dict[str, bytes]:
+        """Files the engine adds to a run's outputs, by name (none by default)."""
+        return {}
 
 
-def _mujoco(team: Team, params: PlantParams, *, sim_dt: float, baumgarte) -> Plant:
-    from .mujoco_plant import MujocoPlant
-
-    f = params.friction
-    # MuJoCo compiles the arms from their URDFs: the link scale is applied there.
-    plant_team = true_team(team, PlantParams(**{**asdict(params), "link_mass_scale": 1.0}))
-    return MujocoPlant(plant_team, dt=sim_dt, link_mass_scale=params.link_mass_scale,
-                       friction_viscous=f.viscous, friction_coulomb=f.coulomb,
-                       coulomb_velocity=f.velocity_scale, **params.mujoco)
+#: Plant engines by ``plant.engine`` name, in registration order.
+PLANTS: Registry[PlantEngine] = Registry("plant engine", "plant.engine")
 
 
-#: Plant engines by ``plant.engine`` name: ``build(team, params, sim_dt=, baumgarte=)``.
-PLANTS: dict[str, Callable[..., Plant]] = {"pinocchio": _pinocchio, "mujoco": _mujoco}
+def register_plant(cls: type[PlantEngine]) -> type[PlantEngine]:
+    """Class decorator: make ``cls`` available as ``plant.engine = cls.name``.
+
+    Raises:
+        DuplicateName: another engine holds the name.
+    """
+    return PLANTS.register(cls)
+
+
+def plant_engine(name: str) -> type[PlantEngine]:
+    """The engine registered as ``name``.
+
+    Raises:
+        InvalidValue: no such engine (field ``plant.engine``, with close matches).
+    """
+    return PLANTS.lookup(name)
 
 
 def make_plant(team: Team, params: PlantParams, *, sim_dt: float,
                baumgarte: tuple[float, float]) -> Plant:
     """The plant ``params.engine`` simulating the nominal ``team`` perturbed by ``params``."""
-    return PLANTS[params.engine](team, params, sim_dt=sim_dt, baumgarte=baumgarte)
+    return plant_engine(params.engine).build(team, params, sim_dt=sim_dt, baumgarte=baumgarte)
 
 
 def make_sensor(team: Team, params: PlantParams) -> Sensor:

@@ -1,0 +1,64 @@
+"""A scenario's parts: its reference, controller, plant and simulator, each built as
+the scenario says (re-exported by :mod:`masterhelper.app.runner`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..control.allocator import Allocator
+from ..control.robust import RobustVariant, robust_variant
+from ..motion.planning import Reference, plan
+from ..sim.closed_chain import ClosedChain
+from ..sim.plant import Plant
+from ..sim.plants import make_plant, make_sensor
+from ..sim.simulator import Simulator
+from .scenario import Scenario
+
+
+def variant_for(scenario: Scenario, allocator: str) -> type[RobustVariant]:
+    """The robust variant a run of ``allocator`` uses: the scenario's where it applies
+    (:meth:`RobustVariant.applies_to`), else the plain allocator ("none")."""
+    cls = robust_variant(scenario.robust)
+    return cls if cls.applies_to(allocator) else robust_variant("none")
+
+
+def robust_for(scenario: Scenario, allocator: str) -> str:
+    """The name of :func:`variant_for`."""
+    return variant_for(scenario, allocator).name
+
+
+def controller_for(scenario: Scenario, allocator: str | None = None) -> Allocator:
+    """The scenario's controller (or another allocator on the same team), with the
+    scenario's options for that allocator and its robust variant (``control.robust``)."""
+    name = allocator or scenario.allocator
+    cls = variant_for(scenario, name)
+    settings = scenario.robust_options if cls.name == scenario.robust else {}
+    return cls.build(scenario.team, name, scenario.kp, scenario.kd,
+                     control_dt=scenario.control_dt, squeeze_N=scenario.squeeze_N,
+                     options=scenario.allocator_options(name), settings=settings)
+
+
+def chain_for(scenario: Scenario) -> ClosedChain:
+    """The closed chain of the scenario's nominal team (the controller's model)."""
+    return ClosedChain(scenario.team, baumgarte=scenario.baumgarte)
+
+
+def plant_for(scenario: Scenario) -> Plant:
+    """The scenario's plant: its engine, simulating the team as ``[plant]`` says."""
+    return make_plant(scenario.team, scenario.plant, sim_dt=scenario.sim_dt,
+                      baumgarte=scenario.baumgarte)
+
+
+def simulator_for(scenario: Scenario, allocator: str | None = None) -> Simulator:
+    """The scenario's plant driven by its controller (or ``allocator``), at the
+    scenario's rates, the controller reading through the scenario's sensor."""
+    return Simulator(plant_for(scenario), controller_for(scenario, allocator),
+                     scenario.control_dt, scenario.sim_dt, max_residual=scenario.max_residual,
+                     sensor=make_sensor(scenario.team, scenario.plant))
+
+
+def reference_for(scenario: Scenario, times: np.ndarray | None = None) -> Reference:
+    """The scenario's joint references at the control instants (or ``times``)."""
+    if times is None:
+        times = scenario.sample_times()
+    return plan(scenario.team, scenario.trajectory, times)

@@ -1,0 +1,218 @@
+"""One allocator at one cascade order, evaluated on the planned reference states:
+is a payload mass carried at an instant, and if not, why (:class:`Violation`).
+
+A step fails when any unmet torque exceeds :data:`UNMET_TOL` (in the limits'
+coordinates), any applied torque exceeds its limit by more than
+:data:`LIMIT_TOL`, or the allocator raises :class:`InfeasibleAllocation`.
+Every step is history-free (:meth:`Allocator.reset` before it: the QP
+cold-starts), so the answer does not depend on the order instants are visited.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.allocator import make_controller
+from ..control.state import ReferenceSample, TeamState
+from ..errors import InfeasibleAllocation, MasterHelperError
+from ..model.payload import Payload
+from ..model.team import Team
+from ..motion.planning import Reference
+from .scenario import Scenario
+
+#: Relative tolerance of the bisection on the mass: ``hi / lo - 1``.
+TOLERANCE = 1e-3
+#: Unmet torque [N m] (limit coordinates) above which a step counts as not carried.
+UNMET_TOL = 1e-6
+#: Applied torque above its limit by more than this [N m] counts as over the limit.
+LIMIT_TOL = 1e-9
+#: The bracket grows (or shrinks) by doubling up to this factor of the scenario's mass.
+GROWTH_CAP = 2.0 ** 20
+#: Instants in the bisection's subsample.
+SUBSAMPLE = 200
+#: Lighter masses are checked on a geometric grid of this ratio ...
+SCAN_RATIO = 1.15
+#: ... from the capacity (or the scenario's mass, if lighter) divided by this.
+SCAN_RANGE = 100.0
+#: Allocators whose carried masses are provably an interval (torques affine in the
+#: mass and clipped or constrained per joint: the baselines, the QP, master-only), so
+#: the lightest grid mass alone stands for the grid.
+INTERVAL_ALLOCATORS = ("master-only", "pseudo-inverse", "erhart-hirche", "qp")
+
+
+class CapacityError(MasterHelperError):
+    """A capacity option that cannot be used (``--order``, ``--allocator``)."""
+
+    def __init__(self, option: str, value: object, reason: str):
+        self.option, self.value, self.reason = option, value, reason
+        super().__init__(f"{option} {value!r}: {reason}")
+
+
+@dataclass(frozen=True)
+class Violation:
+    """Why one step is not carried.
+
+    Attributes:
+        k: Control instant index.
+        t: Its time [s].
+        arm: Arm name (None for an infeasible QP until located).
+        joint: Joint name, limit coordinate index order (None as ``arm``).
+        kind: "unmet", "over limit" or "infeasible".
+        amount: Unmet torque, excess over the limit, or the QP's deficit [N m].
+    """
+
+    k: int
+    t: float
+    arm: str | None
+    joint: str | None
+    kind: str
+    amount: float
+
+
+def joint_names(arm) -> list[str]:
+    """Names of an arm's velocity coordinates (one per nv), in order."""
+    model = arm.model
+    names = []
+    for jid in range(1, model.njoints):
+        names += [model.names[jid]] * model.nvs[jid]
+    return names
+
+
+class Evaluator:
+    """One allocator at one cascade order, evaluated on the planned reference states.
+
+    Args:
+        scenario: The scenario (its team, gains and allocator options).
+        ref: The scenario's planned reference (:func:`runner.reference_for`), per arm
+            in the scenario's cascade order.
+        allocator: A registered allocator name.
+        order: Arm names, master first; the scenario's order if None.
+
+    Attributes:
+        evaluations: ``allocate`` calls made so far.
+    """
+
+    def __init__(self, scenario: Scenario, ref: Reference, allocator: str,
+                 order: Sequence[str] | None = None):
+        team = scenario.team
+        names = [a.name for a in team.arms]
+        order = list(order) if order is not None else names
+        self.perm = [names.index(n) for n in order]
+        self.arms = [team.arms[p] for p in self.perm]
+        self.grasps = [team.grasps[p] for p in self.perm]
+        self.kp = [scenario.kp[p] for p in self.perm]
+        self.kd = [scenario.kd[p] for p in self.perm]
+        self.order = order
+        self.payload = team.payload
+        self.allocator = allocator
+        self.options = scenario.allocator_options(allocator)
+        self.ref = ref
+        self.times = np.asarray(ref.times)
+        self.evaluations = 0
+        self.joints = [joint_names(a) for a in self.arms]
+
+    def team(self, mass: float) -> Team:
+        """The team carrying the payload scaled to ``mass`` [kg] (inertia scaled with it)."""
+        p = self.payload
+        scaled = Payload(mass, p.rotational_inertia * (mass / p.mass), p.shape, p.name, com=p.com)
+        return Team(self.arms, scaled, self.grasps)
+
+    def controller(self, mass: float):
+        """The allocator for the team at ``mass``, with the scenario's gains and options."""
+        return make_controller(self.team(mass), self.allocator, self.kp, self.kd, **self.options)
+
+    def step(self, ctrl, k: int):
+        """``allocate`` on reference instant k (state on the reference: feedback zero)."""
+        ref = self.ref
+        q = [ref.q[p][k] for p in self.perm]
+        v = [ref.v[p][k] for p in self.perm]
+        a = [ref.a[p][k] for p in self.perm]
+        self.evaluations += 1
+        ctrl.reset()
+        return ctrl.allocate(TeamState(ctrl.team, q, v), ReferenceSample(q, v, a))
+
+    def violation(self, step, k: int) -> Violation | None:
+        """The worst failure of one step, or None if it is carried."""
+        worst = None
+        for i, arm in enumerate(self.arms):
+            L = arm.limit_map
+            unmet = np.abs(L @ step.unmet[i]) if i < len(step.unmet) else np.zeros(arm.nv)
+            j = int(np.argmax(unmet))
+            if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
+                worst = Violation(k, float(self.times[k]), arm.name, self.joints[i][j],
+                                  "unmet", float(unmet[j]))
+            if arm.torque_limit is not None:
+                over = np.abs(L @ step.arms[i].tau) - arm.torque_limit
+                j = int(np.argmax(over))
+                if over[j] > LIMIT_TOL and (worst is None or over[j] > worst.amount):
+                    worst = Violation(k, float(self.times[k]), arm.name, self.joints[i][j],
+                                      "over limit", float(over[j]))
+        return worst
+
+    def check(self, mass: float, instants: Sequence[int],
+              first: Sequence[int] = ()) -> Violation | None:
+        """The first failing instant at ``mass``, or None if every one is carried.
+
+        ``first`` (instants that failed before) are checked before ``instants``.
+        Every step is history-free (:meth:`Allocator.reset` before it: no warm
+        start from another instant), so the answer does not depend on the order."""
+        seen = set(first)
+        return self._drive(self.controller(mass),
+                           list(first) + [k for k in instants if k not in seen])
+
+    def _drive(self, ctrl, instants: Sequence[int]) -> Violation | None:
+        for k in instants:
+            try:
+                step = self.step(ctrl, k)
+            except InfeasibleAllocation as exc:
+                return Violation(k, float(self.times[k]), None, None, "infeasible",
+                                 float(exc.deficit))
+            bad = self.violation(step, k)
+            if bad is not None:
+                return bad
+        return None
+
+    def margins(self, mass: float) -> tuple[Violation | None, np.ndarray]:
+        """Every instant at ``mass``: the first failure (None if all carried) and each
+        arm's torque margin, ``min_j (limit_j - |L tau|_j) / limit_j``, shape (m, N)
+        (NaN for an arm without limits, or where the step failed)."""
+        ctrl = self.controller(mass)
+        out = np.full((len(self.arms), len(self.times)), np.nan)
+        first = None
+        for k in range(len(self.times)):
+            try:
+                step = self.step(ctrl, k)
+            except InfeasibleAllocation as exc:
+                first = first or Violation(k, float(self.times[k]), None, None, "infeasible",
+                                           float(exc.deficit))
+                continue
+            bad = self.violation(step, k)
+            if bad is not None:
+                first = first or bad
+            for i, arm in enumerate(self.arms):
+                if arm.torque_limit is not None:
+                    lim = arm.torque_limit
+                    out[i, k] = float(np.min((lim - np.abs(arm.limit_map @ step.arms[i].tau))
+                                             / lim))
+        return first, out
+
+    def tightest(self, mass: float, k: int) -> tuple[str | None, str | None]:
+        """The limited arm and joint closest to their limit at instant k at ``mass``."""
+        try:
+            step = self.step(self.controller(mass), k)
+        except InfeasibleAllocation:
+            return None, None
+        best, where = math.inf, (None, None)
+        for i, arm in enumerate(self.arms):
+            if arm.torque_limit is None:
+                continue
+            margin = (arm.torque_limit - np.abs(arm.limit_map @ step.arms[i].tau)) \
+                / arm.torque_limit
+            j = int(np.argmin(margin))
+            if margin[j] < best:
+                best, where = float(margin[j]), (arm.name, self.joints[i][j])
+        return where

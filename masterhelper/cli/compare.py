@@ -1,0 +1,31 @@
+"""``masterhelper compare SCENARIO``: every allocator on the scenario, side by side."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..app.compare import compare, format_table
+from ..app.outputs import check_writable
+from .common import EXIT_OK, add_scenario_arguments, live_progress, load_scenario, on_trajectory
+
+HELP = "run every allocator on a scenario; print a table; write compare.json and compare.png"
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = add_scenario_arguments(sub.add_parser("compare", help=HELP, description=HELP))
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-compare)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = load_scenario(args)
+    out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-compare"
+    check_writable(out)  # fail before every allocator has run
+    progress = None if args.quiet else live_progress(f"{sc.name} compare")
+    with on_trajectory(sc):
+        rows, files = compare(sc, out, progress=progress)
+    print(format_table(rows))
+    print(f"results in {out}/: " + ", ".join(f.name for f in files))
+    return EXIT_OK
