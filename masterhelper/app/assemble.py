@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.allocator import Allocator
-from ..control.robust import RobustVariant, robust_variant
+from ..control.robust import DEFAULT_VARIANT, RobustVariant, robust_variant
 from ..motion.planning import Reference, plan
 from ..sim.closed_chain import ClosedChain
 from ..sim.plant import Plant
@@ -17,9 +17,9 @@ from .scenario import Scenario
 
 def variant_for(scenario: Scenario, allocator: str) -> type[RobustVariant]:
     """The robust variant a run of ``allocator`` uses: the scenario's where it applies
-    (:meth:`RobustVariant.applies_to`), else the plain allocator ("none")."""
+    (:meth:`RobustVariant.applies_to`), else the plain allocator (:data:`DEFAULT_VARIANT`)."""
     cls = robust_variant(scenario.robust)
-    return cls if cls.applies_to(allocator) else robust_variant("none")
+    return cls if cls.applies_to(allocator) else robust_variant(DEFAULT_VARIANT)
 
 
 def robust_for(scenario: Scenario, allocator: str) -> str:

@@ -12,7 +12,6 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-
 #: The repository's top folder, when the package is used from a source checkout.
 SOURCE_TREE = Path(__file__).resolve().parents[2]
 

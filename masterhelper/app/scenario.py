@@ -25,6 +25,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
+from ..control.robust import DEFAULT_VARIANT
 from ..errors import ScenarioError, close_matches
 from ..model.team import Team
 from ..motion.trajectories import Trajectory
@@ -81,7 +82,7 @@ class Scenario:
     replay: bool
     options: dict = field(default_factory=dict)
     plant: PlantParams = field(default_factory=PlantParams)
-    robust: str = "none"
+    robust: str = DEFAULT_VARIANT
     robust_options: dict = field(default_factory=dict)
     order_auto: bool = False
     squeeze_N: list[float] | None = None

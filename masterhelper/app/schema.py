@@ -11,11 +11,12 @@ its ``[plant.<name>]``, an allocator its ``[control.options.<name>]`` options.
 from __future__ import annotations
 
 from ..control import REGISTRY as ALLOCATORS
-from ..control.robust import ROBUST_VARIANTS
+from ..control.robust import DEFAULT_VARIANT, ROBUST_VARIANTS
 from ..keys import Key
 from ..motion.trajectories import TRAJECTORIES
 from ..sim import PLANTS
 from ..sim.closed_chain import DEFAULT_SIM_DT
+from ..sim.plants import DEFAULT_ENGINE
 
 __all__ = ["CORE", "SCHEMA", "Key", "describe_schema", "schema"]
 
@@ -155,15 +156,15 @@ def schema() -> dict[str, dict[str, Key]]:
     """
     out = {section: dict(keys) for section, keys in CORE.items()}
     out["control"] = {"allocator": out["control"].pop("allocator"),
-                      "robust": Key("str", "none", "robust variant: "
-                                    + _choices(ROBUST_VARIANTS, "none")),
+                      "robust": Key("str", DEFAULT_VARIANT, "robust variant: "
+                                    + _choices(ROBUST_VARIANTS, DEFAULT_VARIANT)),
                       **out["control"]}
     for name, cls in ROBUST_VARIANTS.items():
         if cls.KEYS:
             out["control"][name] = Key("table", {}, f"[control.{name}] "
                                        + ", ".join(cls.KEYS))
-    out["plant"] = {"engine": Key("str", "pinocchio", "the simulating engine: "
-                                  + _choices(PLANTS, "pinocchio")), **out["plant"]}
+    out["plant"] = {"engine": Key("str", DEFAULT_ENGINE, "the simulating engine: "
+                                  + _choices(PLANTS, DEFAULT_ENGINE)), **out["plant"]}
     for name, cls in PLANTS.items():
         if cls.KEYS:
             out["plant"][name] = Key("table", {}, f"[plant.{name}]: that engine's settings "

@@ -261,6 +261,9 @@ class RobustVariant(ABC):
         return {}
 
 
+#: ``control.robust`` when a scenario names none: the allocator as it is.
+DEFAULT_VARIANT = "none"
+
 #: Robust variants by ``control.robust`` value, in registration order.
 ROBUST_VARIANTS: Registry[RobustVariant] = Registry("robust variant", "control.robust")
 
@@ -287,7 +290,7 @@ def robust_variant(name: str) -> type[RobustVariant]:
 class Plain(RobustVariant):
     """The allocator as it is: PD feedback on the nominal model."""
 
-    name = "none"
+    name = DEFAULT_VARIANT
     summary = "the allocator's computed torque on the nominal model"
 
     @classmethod
@@ -301,7 +304,7 @@ class Sliding(RobustVariant):
     """:class:`SlidingFeedback` on every arm, whatever the allocator."""
 
     name = "sliding"
-    summary = "boundary-layer variable structure on every arm (Remark 3)"
+    summary = "boundary-layer variable structure on every arm, Remark 3"
     KEYS = {
         "gain": Key("float", SLIDING_DEFAULTS["gain"], "k of the term -k sat(s / phi) [rad/s^2]",
                     nonnegative=True),
@@ -323,7 +326,7 @@ class Adaptive(RobustVariant):
     """:class:`AdaptivePayload` around a cascade allocator (its reference implementation)."""
 
     name = "adaptive"
-    summary = "the master's payload estimated online (cascade allocators)"
+    summary = "the master's payload estimated online; cascade allocators"
     KEYS = {
         "gain": Key("float", ADAPTIVE_DEFAULTS["gain"], "adaptation gain gamma (log-Cholesky "
                     "coordinates of the payload's inertia)", positive=True),

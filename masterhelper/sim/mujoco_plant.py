@@ -320,7 +320,7 @@ class MujocoEngine(PlantEngine):
     """``plant.engine = "mujoco"``: :class:`MujocoPlant`, set up by ``[plant.mujoco]``."""
 
     name = "mujoco"
-    summary = "MuJoCo, welded grasps (see [plant.mujoco])"
+    summary = "MuJoCo, welded grasps; see [plant.mujoco]"
     KEYS = {
         "solref": Key("floats", None, "the welds' solref [timeconst s, dampratio] (MuJoCo's "
                       "default (0.02, 1) if absent)"),

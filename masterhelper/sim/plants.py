@@ -25,6 +25,9 @@ from ..registry import Registry
 from .plant import JointFriction, Plant
 from .sensor import Sensor
 
+#: ``plant.engine`` when a scenario names none: the rigid closed chain.
+DEFAULT_ENGINE = "pinocchio"
+
 
 @dataclass(frozen=True)
 class PlantParams:
@@ -48,7 +51,7 @@ class PlantParams:
             by :meth:`PlantEngine.check`).
     """
 
-    engine: str = "pinocchio"
+    engine: str = DEFAULT_ENGINE
     payload_mass_scale: float = 1.0
     payload_com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     payload_inertia_scale: float = 1.0
