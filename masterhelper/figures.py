@@ -51,13 +51,13 @@ def set_time_limits(axes, t: np.ndarray) -> None:
 
 def note(ax, text: str) -> None:
     """A small caption at the axes' top right, outside the data."""
-    ax.settitled(text, loc="right", fontsize=8, color="0.25")
+    ax.set_title(text, loc="right", fontsize=8, color="0.25")
 
 
 
 def heading(ax, text: str) -> None:
     """What an axes shows, at its top left."""
-    ax.settitled(text, loc="left", fontsize=10)
+    ax.set_title(text, loc="left", fontsize=10)
 
 
 
