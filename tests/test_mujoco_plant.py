@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -339,7 +341,7 @@ def test_period_not_a_multiple_of_the_timestep(scenarios, plants):
 
 
 def test_missing_mujoco_says_how_to_install(scenarios, monkeypatch):
-    monkeypatch.setattr(mujoco_plant, "mujoco", None)
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # `import mujoco` fails: not installed
     with pytest.raises(MissingDependency) as info:
         MujocoPlant(scenarios("paper_planar").team, dt=1e-4)
     assert "pip install mujoco" in str(info.value) and "\n" not in str(info.value)

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from masterhelper.app import sweep as sw
+from masterhelper.app import sweep_plan
 from masterhelper.app.outputs import OutputError, load_log
 from masterhelper.app.schema import SCHEMA
 from masterhelper.errors import MasterHelperError
@@ -39,7 +40,7 @@ def _cli(*args, **kw):
 
 def _same_as_direct(row: dict[str, str], overrides: dict, allocator: str) -> None:
     """A results.csv row holds the cells of a direct run_point of the same point."""
-    direct = {k: sw._cell(v) for k, v in sw.run_point("paper_planar", overrides,
+    direct = {k: sw.cell(v) for k, v in sw.run_point("paper_planar", overrides,
                                                        allocator).items()}
     mine = {k: v for k, v in row.items() if k in direct and k not in SKIP}
     assert mine == {k: v for k, v in direct.items() if k not in SKIP}
@@ -187,7 +188,7 @@ def test_an_exception_on_the_worker_is_a_row(client):
     point = sw.Point((("payload.mass", 4.0),), None, "qp")
     fut = client.submit(_boom, pure=False)
     distributed.wait([fut])
-    row = sw._row_of(fut, point, ["payload.mass"])
+    row = sw.row_of(fut, point, ["payload.mass"])
     assert row["complete"] == "false" and row["allocator"] == "qp"
     assert row["stop_reason"] == "RuntimeError: a worker-side failure over two lines"
     assert row["payload.mass"] == "4.0"
@@ -197,6 +198,7 @@ def test_seeds_set_the_seed_key(client, tmp_path, monkeypatch):
     # plant.seed lands with issue #7; an existing key stands in for it here (the client
     # builds each point's overrides, so the patch reaches the workers).
     monkeypatch.setattr(sw, "SEED_KEY", "trajectory.t0")
+    monkeypatch.setattr(sweep_plan, "SEED_KEY", "trajectory.t0")  # where points read it
     result = sw.sweep("paper_planar", ["payload.mass=4.0"], sets=TINY, seeds=2,
                       client=client, out_dir=tmp_path / "sw")
     assert [r["seed"] for r in result.rows] == ["0", "1"]
@@ -313,10 +315,9 @@ def test_sweep_on_a_dask_cli_cluster_stops_on_sigterm_keeping_rows_and_resumes(
            "simulation.duration=0.3", "--allocator", "qp", "--scheduler", address,
            "--out", str(out))
     proc = _cli(*cmd)
-    line, deadline = proc.stderr.readline(), time.monotonic() + 120
-    while "points (" not in line and time.monotonic() < deadline:  # the first point is done
-        line = proc.stderr.readline()
-    assert line.startswith("paper_planar sweep: 1/6 points"), line
+    deadline = time.monotonic() + 120
+    while not sw.read_results(out / "results.csv") and time.monotonic() < deadline:
+        time.sleep(0.1)  # stderr is a pipe: no progress lines; the first row is the sign
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 1, stderr
@@ -330,7 +331,7 @@ def test_sweep_on_a_dask_cli_cluster_stops_on_sigterm_keeping_rows_and_resumes(
     assert proc.returncode == 0, stderr
     assert f"6 of 6 points in {out}/ ({6 - len(kept)} computed now, {len(kept)} reused)" \
         in stdout
-    assert f"{6 - len(kept)}/{6 - len(kept)} points" in stderr  # the progress bar
+    assert "points (" not in stderr  # not a terminal: no line per point
     rows = sw.read_results(out / "results.csv")
     assert len(rows) == 6 and all(r["complete"] == "true" for r in rows)
     assert [r for r in rows if r in kept] == kept  # the kept rows as they were
