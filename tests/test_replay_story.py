@@ -34,10 +34,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from masterhelper.app.cli import main
 from masterhelper.app.replay_scene import CAMERA_FOV_DEG, project
 from masterhelper.app.replay_story import CLIPPED_COLOR, HANDON_FORCE_COLOR
 from masterhelper.app.scenario import load
+from masterhelper.cli import main
 
 import browser
 

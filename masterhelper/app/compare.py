@@ -6,14 +6,13 @@ Each allocator drives the same closed chain along the same reference;
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ..control.allocator import allocator_names
 from .outputs import staged_dir, summarize, write_bytes, write_json
-from .progress import text_progress
 from .replay import RunView, write_run_replay
 from .replay_story import pad_run, run_arrays
 from .runner import reference_for, simulator_for
@@ -36,7 +35,8 @@ COLUMNS = [
 
 
 def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
-            progress: bool = True, replay: Sequence[str] | None = None
+            progress: Callable[[int, int], None] | None = None,
+            replay: Sequence[str] | None = None
             ) -> tuple[list[dict], list[Path]]:
     """Run each allocator on the scenario; write compare.json and compare.png.
 
@@ -44,7 +44,8 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
         scenario: The scenario.
         out_dir: Folder for compare.json and compare.png (written whole).
         allocators: Names to run; every registered allocator if None.
-        progress: Show a progress line per allocator.
+        progress: Called as ``progress(k, n)`` over every allocator's control steps
+            together (one line for the whole comparison); None (or False): none.
         replay: Allocators (two, say) whose runs also go side by side, on one
             timeline, into ``compare_replay.html`` (:func:`side_by_side_views`);
             each is run if ``allocators`` does not hold it.
@@ -57,8 +58,12 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
     ref = reference_for(scenario)
     rows, logs = [], {}
     names = list(allocators or allocator_names())
-    for name in names + [r for r in (replay or ()) if r not in names]:
-        report = text_progress(f"{scenario.name} / {name}") if progress else None
+    runs = names + [r for r in (replay or ()) if r not in names]
+    for i, name in enumerate(runs):
+        report = None
+        if progress:
+            def report(k: int, n: int, i: int = i) -> None:
+                progress(i * n + k, len(runs) * n)
         log = simulator_for(scenario, name).run(ref, progress=report)
         logs[name] = log
         if name not in names:
