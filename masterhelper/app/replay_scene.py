@@ -3,35 +3,37 @@
 Built from the run's arrays (validated here), sent to a meshcat visualizer by
 :func:`send_scene`; :mod:`masterhelper.app.replay` writes the page or serves it.
 
-Length: about 560 lines, over the house's 400: Pinocchio geometry to meshcat
-(meshes, primitives, decimation), the payload, camera and grid are one
-scene description that only this module builds.
+Geometry conversion (meshes, primitives, the payload's shape) is
+:mod:`masterhelper.app.replay_meshes`; the story's marks are
+:mod:`masterhelper.app.replay_marks`.
 """
 
 from __future__ import annotations
 
-import functools
-import io
 import math
-import os
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidValue, ShapeError
+from .replay_meshes import (  # noqa: F401  (re-exported: the page's constants)
+    MESH_FACE_BUDGET,
+    PAYLOAD_COLOR,
+    PAYLOAD_SHAPES,
+    box_bounds,
+    check_positive,
+    convert_geometry,
+    payload_geometry,
+    z_cylinder,
+)
 
 #: Frames per second drawn when the samples are denser than that.
 DEFAULT_FPS = 30.0
 #: Loops of the animation in the page: "forever" for a viewer.
 REPETITIONS = 1_000_000
-#: Triangles kept per mesh file (vertex clustering above that).
-MESH_FACE_BUDGET = 3000
-#: RGBA of the payload, unless its shape dict gives a "color": magenta, a colour
-#: no robot model here uses (the paper's planar arm has an orange link).
-PAYLOAD_COLOR = (0.90, 0.20, 0.62, 1.0)
 #: RGBA per arm (cycled) for geometries that carry Pinocchio's default colour.
 ARM_COLORS = (
     (0.30, 0.50, 0.80, 1.0),  # steel blue
@@ -46,7 +48,6 @@ GRID_COLOR = (0.62, 0.62, 0.66)
 #: Vertical field of view of meshcat's default camera [deg].
 CAMERA_FOV_DEG = 75.0
 
-PAYLOAD_SHAPES = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",)}
 
 _PIN_DEFAULT_COLOR = np.array([0.9, 0.9, 0.9, 1.0])
 _ROOT = "replay"  # meshcat path /meshcat/replay
@@ -62,6 +63,9 @@ class _Node:
     color: tuple  # RGBA in [0, 1]
     bounds: np.ndarray  # axis-aligned box in the node's frame, rows lo, hi, shape (2, 3) [m]
     transforms: np.ndarray  # world placements per drawn frame, (K, 4, 4), or (1, 4, 4) if fixed
+    arm: int = -1  # index of the arm it belongs to (-1: the payload or another part)
+    joint: int = 0  # the arm's joint it moves with (0: fixed to the base)
+    material: dict | None = None  # extra material settings (e.g. wireframe)
 
 
 @dataclass
@@ -72,36 +76,142 @@ class _Scene:
     center: np.ndarray  # centre of the scene's bounding box in the world, shape (3,) [m]
     camera_offset: np.ndarray  # camera position relative to ``center``, world axes, shape (3,) [m]
     grid: np.ndarray  # ground grid line end points in the world, shape (2 L, 3) [m]
+    frame_samples: np.ndarray | None = None  # index into ``times`` of each drawn frame, (K,)
+    span: float = 1.0  # size of the scene's bounding box (largest side) [m]
+    groups: dict = field(default_factory=dict)  # path prefix -> world offset (3,) [m]
+
+    def links(self, arm: int, prefix: str = "") -> list[tuple[str, int]]:
+        """``(meshcat path, joint id)`` of every drawn geometry of arm ``arm``."""
+        return [(f"/meshcat/{_ROOT}/{n.path}", n.joint) for n in self.nodes
+                if n.arm == arm and n.path.startswith(prefix)]
 
 
 def build_scene(arms, payload_shape, times, arm_configurations, payload_placements,
-                 fps) -> _Scene:
+                fps, *, time_origin: float | None = None, prefix: str = "") -> _Scene:
+    """The scene of one team's motion (arguments as :func:`write_replay_html`'s).
+
+    Args:
+        time_origin: The time [s] at animation time 0; ``times[0]`` if None.
+        prefix: Path prefix of every node (a side-by-side page's column).
+    """
     times = _check_times(times)
     n = times.size
     fps = _check_fps(fps)
     arms = list(arms)
     configurations = _check_configurations(arms, arm_configurations, n)
     placements = _check_placements(payload_placements, n)
-    payload_geometry, payload_bounds, payload_color = _payload_geometry(payload_shape)
+    payload_mesh, payload_bounds, payload_color = payload_geometry(payload_shape)
 
     idx = _frame_indices(times, fps)
-    key_times = times[idx] - times[0]
+    origin = float(times[0]) if time_origin is None else float(time_origin)
+    key_times = times[idx] - origin
     if key_times.size == 1:  # a single sample: hold it for one frame
-        idx, key_times = np.repeat(idx, 2), np.array([0.0, 1.0 / fps])
+        idx, key_times = np.repeat(idx, 2), np.array([key_times[0], key_times[0] + 1.0 / fps])
 
+    budget = _face_budget(arms)
     nodes: list[_Node] = []
     used: set[str] = set()
     for i, (arm, q) in enumerate(zip(arms, configurations, strict=True)):
         name = _node_name(str(getattr(arm, "name", f"arm{i}")), used)
-        nodes += _arm_nodes(arm, q[idx], name, ARM_COLORS[i % len(ARM_COLORS)])
-    nodes.append(_Node("payload", payload_geometry, payload_color, payload_bounds,
+        for node in _arm_nodes(arm, q[idx], prefix + name, ARM_COLORS[i % len(ARM_COLORS)],
+                               budget):
+            node.arm = i
+            nodes.append(node)
+    nodes.append(_Node(prefix + "payload", payload_mesh, payload_color, payload_bounds,
                        placements[idx]))
     lo, hi = _scene_bounds(nodes)
     center, offset = _camera(lo, hi)
-    return _Scene(nodes, key_times, fps, center, offset, _grid_lines(lo, hi))
+    return _Scene(nodes, key_times, fps, center, offset, _grid_lines(lo, hi),
+                  frame_samples=idx, span=float(np.max(hi - lo)))
 
 
-def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple) -> list[_Node]:
+def side_by_side(scenes: list[_Scene], prefixes: list[str]) -> _Scene:
+    """One scene holding ``scenes`` next to each other (their nodes' paths start with
+    ``prefixes``), on one timeline: the key times of the first.
+
+    Each scene's nodes go in a group ``/meshcat/replay/<prefix>`` shifted sideways
+    (across the camera's view) by the width of the scenes before it and a margin.
+    """
+    first = scenes[0]
+    for other in scenes[1:]:
+        if other.key_times.shape != first.key_times.shape or \
+                np.abs(other.key_times - first.key_times).max() > 1e-9:
+            raise InvalidValue("side_by_side", "key times", "the runs must share a timeline")
+    bounds = [_scene_bounds(sc.nodes) for sc in scenes]
+    extent = np.max([hi - lo for lo, hi in bounds], axis=0)
+    axis = 0 if extent[0] >= extent[1] or extent[2] < 0.25 * max(extent[:2]) else 1
+    nodes, groups, shift = [], {}, 0.0
+    lo_all, hi_all = np.full(3, np.inf), np.full(3, -np.inf)
+    for sc, prefix, (lo, hi) in zip(scenes, prefixes, bounds, strict=True):
+        offset = np.zeros(3)
+        offset[axis] = shift - lo[axis]
+        groups[prefix.rstrip("/")] = offset
+        nodes += sc.nodes
+        lo_all, hi_all = np.minimum(lo_all, lo + offset), np.maximum(hi_all, hi + offset)
+        shift += (hi[axis] - lo[axis]) + 0.25 * extent[axis]
+    center, camera_offset = _camera(lo_all, hi_all)
+    return _Scene(nodes, first.key_times, first.fps, center, camera_offset,
+                  _grid_lines(lo_all, hi_all), frame_samples=first.frame_samples,
+                  span=float(np.max(hi_all - lo_all)), groups=groups)
+
+
+def camera_view(scene: _Scene) -> dict:
+    """The page's default camera: ``eye`` and ``target`` in the world [m], ``up``, and the
+    vertical field of view [deg] (the world as meshcat's viewer shows it)."""
+    return {"eye": (scene.center + scene.camera_offset).tolist(),
+            "target": scene.center.tolist(), "up": [0.0, 0.0, 1.0],
+            "fov_deg": CAMERA_FOV_DEG}
+
+
+def project(points: np.ndarray, view: Mapping, size: tuple[int, int]) -> np.ndarray:
+    """Window pixel coordinates (column, row) of world points seen by the camera ``view``.
+
+    Args:
+        points: World points, shape (..., 3) [m].
+        view: :func:`camera_view`'s dict.
+        size: Window width and height [px].
+
+    Returns:
+        Shape (..., 2) [px], row 0 at the top.
+    """
+    eye, target = np.asarray(view["eye"], float), np.asarray(view["target"], float)
+    forward = target - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(view["up"], float))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = np.asarray(points, float) - eye
+    x, y, z = rel @ right, rel @ up, rel @ forward
+    f = 1.0 / math.tan(math.radians(0.5 * float(view["fov_deg"])))
+    width, height = size
+    ndc_x, ndc_y = f * x / (z * width / height), f * y / z
+    return np.stack([(ndc_x + 1.0) * 0.5 * width, (1.0 - ndc_y) * 0.5 * height], axis=-1)
+
+
+#: Triangles of all the meshes of a scene together (each mesh gets its share,
+#: at most :data:`MESH_FACE_BUDGET`, at least :data:`MIN_MESH_FACES`).
+SCENE_FACE_BUDGET = 36000
+MIN_MESH_FACES = 400
+
+
+def _face_budget(arms) -> int:
+    """Triangles per mesh: the scene's budget shared by every mesh geometry of the arms."""
+    import coal
+
+    meshes = 0
+    for arm in arms:
+        geom_model = getattr(arm, "visual_model", None)
+        if geom_model is None:
+            continue
+        meshes += sum(1 for g in geom_model.geometryObjects
+                      if not isinstance(g.geometry, (coal.Box, coal.Sphere, coal.Cylinder)))
+    if meshes == 0:
+        return MESH_FACE_BUDGET
+    return int(min(MESH_FACE_BUDGET, max(MIN_MESH_FACES, SCENE_FACE_BUDGET // meshes)))
+
+
+def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple,
+               budget: int = MESH_FACE_BUDGET) -> list[_Node]:
     """The arm's geometries with their world placements at each drawn frame."""
     model = arm.model
     data = model.createData()
@@ -113,7 +223,7 @@ def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple) -> li
     drawn = []  # (geometry id, meshcat geometry, bounds, colour, node name)
     used: set[str] = set()
     for gid, geom in enumerate(geom_model.geometryObjects):
-        converted = _convert_geometry(geom)
+        converted = convert_geometry(geom, budget)
         if converted is None:
             warnings.warn(f"replay: arm {arm.name!r}: geometry {geom.name!r} "
                           f"({type(geom.geometry).__name__}) is not drawn", stacklevel=3)
@@ -136,7 +246,8 @@ def _arm_nodes(arm, q_frames: np.ndarray, name: str, default_color: tuple) -> li
     for j, (gid, geometry, bounds, color, geom_name) in enumerate(drawn):
         fixed = geom_model.geometryObjects[gid].parentJoint == 0
         nodes.append(_Node(f"{name}/{geom_name}", geometry, color, bounds,
-                           frames[j, :1] if fixed else frames[j]))
+                           frames[j, :1] if fixed else frames[j],
+                           joint=int(geom_model.geometryObjects[gid].parentJoint)))
     return nodes
 
 
@@ -150,7 +261,7 @@ def _skeleton_nodes(model, data, q_frames, name, color) -> list[_Node]:
     radius = max(0.01, 0.08 * float(np.median(lengths))) if lengths else 0.03
     parts = []  # (parent joint, placement in the joint frame, geometry, bounds)
     for j in range(1, model.njoints):
-        parts.append((j, pin.SE3.Identity(), mg.Sphere(1.4 * radius), _box_bounds(1.4 * radius)))
+        parts.append((j, pin.SE3.Identity(), mg.Sphere(1.4 * radius), box_bounds(1.4 * radius)))
         parent = model.parents[j]
         if parent > 0:
             parts.append(_link_part(parent, model.jointPlacements[j].translation, radius))
@@ -165,8 +276,8 @@ def _skeleton_nodes(model, data, q_frames, name, color) -> list[_Node]:
         pin.forwardKinematics(model, data, q)
         for i, (joint, placement, _g, _r) in enumerate(parts):
             frames[i, k] = (data.oMi[joint] * placement).homogeneous
-    return [_Node(f"{name}/skeleton_{i}", g, color, b, frames[i])
-            for i, (_j, _p, g, b) in enumerate(parts)]
+    return [_Node(f"{name}/skeleton_{i}", g, color, b, frames[i], joint=int(j))
+            for i, (j, _p, g, b) in enumerate(parts)]
 
 
 def _link_part(joint: int, end: np.ndarray, radius: float):
@@ -176,189 +287,7 @@ def _link_part(joint: int, end: np.ndarray, radius: float):
         return None
     rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), end / length)
     placement = pin.SE3(rotation.toRotationMatrix(), 0.5 * np.asarray(end, dtype=float))
-    return joint, placement, _cylinder(length, radius), _box_bounds(radius, radius, 0.5 * length)
-
-
-# --------------------------------------------------------------------------- geometry
-def _box_bounds(hx: float, hy: float | None = None, hz: float | None = None) -> np.ndarray:
-    """Bounds (2, 3) of a box centred on the origin with half sides hx, hy, hz (cube if one)."""
-    half = np.array([hx, hx if hy is None else hy, hx if hz is None else hz], dtype=float)
-    return np.stack([-half, half])
-
-
-def _cylinder(length: float, radius: float):
-    """A meshcat cylinder with its axis along z (coal's convention; meshcat's is y)."""
-    return _z_cylinder_class()(float(length), float(radius))
-
-
-@functools.cache
-def _z_cylinder_class():
-    import meshcat.geometry as mg
-
-    class ZCylinder(mg.Cylinder):
-        def intrinsic_transform(self):
-            # Rotation taking y to z. meshcat flattens it row-major and three.js
-            # reads column-major, hence the transpose.
-            return np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]]).T
-
-    return ZCylinder
-
-
-def _convert_geometry(geom: pin.GeometryObject):
-    """Meshcat geometry and its bounds (2, 3) in its frame for a geometry object.
-
-    The geometry's ``meshScale`` is applied to the geometry itself, so that
-    its placement alone moves it. None if the geometry cannot be drawn.
-    """
-    import coal
-    import meshcat.geometry as mg
-
-    shape = geom.geometry
-    scale = np.asarray(geom.meshScale, dtype=float).reshape(3)
-    if isinstance(shape, coal.Box):
-        size = 2.0 * np.asarray(shape.halfSide) * scale
-        return mg.Box(size.tolist()), _box_bounds(*(0.5 * size))
-    if isinstance(shape, coal.Sphere):
-        r = float(shape.radius * scale.max())
-        return mg.Sphere(r), _box_bounds(r)
-    if isinstance(shape, coal.Cylinder):
-        r, length = float(shape.radius * scale[:2].max()), float(2.0 * shape.halfLength * scale[2])
-        return _cylinder(length, r), _box_bounds(r, r, 0.5 * length)
-    if isinstance(shape, (coal.Capsule, coal.Cone, coal.Ellipsoid)):
-        import trimesh
-
-        if isinstance(shape, coal.Capsule):
-            mesh = trimesh.creation.capsule(height=2.0 * shape.halfLength, radius=shape.radius)
-        elif isinstance(shape, coal.Cone):
-            mesh = trimesh.creation.cone(radius=shape.radius, height=2.0 * shape.halfLength)
-            mesh.apply_translation([0.0, 0.0, -shape.halfLength])  # coal's cone is centred
-        else:
-            mesh = trimesh.creation.icosphere(subdivisions=3)
-            mesh.apply_scale(np.asarray(shape.radii))
-        mesh.apply_scale(scale)
-        return _stl_geometry(*_mesh_to_stl(mesh.vertices, mesh.faces))
-    mesh_path = geom.meshPath
-    if mesh_path and os.path.isfile(mesh_path):
-        try:
-            converted = _mesh_file_to_stl(os.path.realpath(mesh_path), tuple(scale.tolist()))
-        except Exception as exc:  # noqa: BLE001 - any loader failure: fall back to coal's copy
-            warnings.warn(f"replay: cannot read mesh {mesh_path!r} ({exc}); "
-                          "drawing the collision copy", stacklevel=4)
-        else:
-            return _stl_geometry(*converted)
-    if isinstance(shape, coal.BVHModelBase) and shape.num_tris > 0:
-        # Pinocchio's loader has already scaled these vertices.
-        vertices = np.asarray(shape.vertices(), dtype=float)
-        faces = np.array([[t[0], t[1], t[2]] for t in
-                          (shape.tri_indices(i) for i in range(shape.num_tris))])
-        return _stl_geometry(*_mesh_to_stl(vertices, faces))
-    return None
-
-
-def _stl_geometry(stl: bytes, bounds: tuple):
-    import meshcat.geometry as mg
-
-    return mg.StlMeshGeometry.from_stream(io.BytesIO(stl)), np.array(bounds)
-
-
-@functools.lru_cache(maxsize=512)
-def _mesh_file_to_stl(path: str, scale: tuple) -> tuple[bytes, tuple]:
-    """Binary STL of a mesh file (any format trimesh reads), scaled and thinned. Cached."""
-    import trimesh
-
-    mesh = trimesh.load(path, force="mesh", process=False)
-    vertices = np.asarray(mesh.vertices, dtype=float) * np.asarray(scale)
-    return _mesh_to_stl(vertices, np.asarray(mesh.faces))
-
-
-def _mesh_to_stl(vertices: np.ndarray, faces: np.ndarray,
-                 budget: int = MESH_FACE_BUDGET) -> tuple[bytes, tuple]:
-    """Binary STL (facet normals from the winding) and the mesh's bounds (lo, hi)."""
-    import trimesh
-
-    vertices, faces = _decimate(np.asarray(vertices, dtype=float),
-                                np.asarray(faces, dtype=np.int64), budget)
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    mesh.update_faces(mesh.area_faces > 1e-14)
-    mesh.remove_unreferenced_vertices()
-    if len(mesh.faces) == 0:
-        raise ValueError("the mesh has no triangle")
-    return mesh.export(file_type="stl"), tuple(map(tuple, mesh.bounds.tolist()))
-
-
-def _decimate(vertices: np.ndarray, faces: np.ndarray, budget: int):
-    """Vertex clustering: merge vertices on a grid until at most ``budget`` faces remain."""
-    if len(faces) <= budget:
-        return vertices, faces
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    cell = max(math.sqrt(2.0 * float(area.sum()) / budget) * 0.5, 1e-6)
-    for _ in range(40):
-        keys = np.floor(vertices / cell).astype(np.int64)
-        _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-        cluster = cluster.reshape(-1)
-        merged = np.zeros((counts.size, 3))
-        np.add.at(merged, cluster, vertices)
-        merged /= counts[:, None]
-        new_faces = cluster[faces]
-        keep = ((new_faces[:, 0] != new_faces[:, 1]) & (new_faces[:, 1] != new_faces[:, 2])
-                & (new_faces[:, 2] != new_faces[:, 0]))
-        new_faces = new_faces[keep]
-        _, first = np.unique(np.sort(new_faces, axis=1), axis=0, return_index=True)
-        new_faces = new_faces[np.sort(first)]
-        if len(new_faces) <= budget:
-            break
-        cell *= 1.15
-    return merged, new_faces
-
-
-def _payload_geometry(shape: Mapping):
-    """Meshcat geometry, bounds (2, 3) [m] and RGBA colour of the payload shape dict."""
-    import meshcat.geometry as mg
-
-    if not isinstance(shape, Mapping) or "type" not in shape:
-        raise InvalidValue("payload_shape", shape, "expected a dict with a 'type' key, "
-                           "e.g. {'type': 'box', 'size': [0.3, 0.2, 0.1]}")
-    kind = shape["type"]
-    if kind not in PAYLOAD_SHAPES:
-        raise InvalidValue("payload_shape.type", kind,
-                           f"expected one of {', '.join(map(repr, PAYLOAD_SHAPES))}")
-    for key in PAYLOAD_SHAPES[kind]:
-        if key not in shape:
-            raise InvalidValue(f"payload_shape.{key}", None,
-                               f"missing: a {kind} needs {', '.join(PAYLOAD_SHAPES[kind])}")
-    color = _payload_color(shape.get("color", PAYLOAD_COLOR))
-    if kind == "box":
-        size = _numbers("payload_shape.size", shape["size"])
-        if size.size != 3:
-            raise ShapeError("payload_shape.size", (3,), (size.size,))
-        _check_positive("payload_shape.size", size)
-        return mg.Box(size.tolist()), _box_bounds(*(0.5 * size)), color
-    radius = _numbers("payload_shape.radius", shape["radius"], 1)[0]
-    if kind == "sphere":
-        return mg.Sphere(radius), _box_bounds(radius), color
-    length = _numbers("payload_shape.length", shape["length"], 1)[0]
-    return _cylinder(length, radius), _box_bounds(radius, radius, 0.5 * length), color
-
-
-def _numbers(field: str, value, size: int | None = None) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise InvalidValue(field, value, "expected numbers") from None
-    if size is not None and arr.size != size:
-        raise ShapeError(field, (size,) if size > 1 else "a number", (arr.size,))
-    if size == 1:
-        _check_positive(field, arr)
-    return arr
-
-
-def _payload_color(value) -> tuple:
-    arr = _numbers("payload_shape.color", value)
-    if arr.size not in (3, 4) or not np.all((arr >= 0) & (arr <= 1)):
-        raise InvalidValue("payload_shape.color", value, "expected [r, g, b] or [r, g, b, a] "
-                           "in [0, 1]")
-    return tuple(float(c) for c in arr) + ((1.0,) if arr.size == 3 else ())
+    return joint, placement, z_cylinder(length, radius), box_bounds(radius, radius, 0.5 * length)
 
 
 # --------------------------------------------------------------------------- camera
@@ -403,7 +332,8 @@ def _camera(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     tan_v = math.tan(math.radians(0.5 * CAMERA_FOV_DEG))
     half_w, half_h = np.abs(corners @ right).max(), np.abs(corners @ up).max()
     depth = np.abs(corners @ view).max()
-    distance = 1.1 * max(half_w / (tan_v * 4.0 / 3.0), half_h / tan_v) + 0.5 * depth
+    # 1.3: room at the window's edges for the overlay's panels.
+    distance = 1.3 * max(half_w / (tan_v * 4.0 / 3.0), half_h / tan_v) + 0.5 * depth
     return center, distance * direction
 
 
@@ -441,6 +371,11 @@ def send_scene(vis, scene: _Scene) -> None:
     shift[:3, 3] = -scene.center
     for fixed in ("/Grid", "/Axes", _ROOT):  # the scene centre becomes the orbit centre
         vis[fixed].set_transform(shift)
+    vis["/Axes"].set_property("visible", False)  # red/green/blue lines would read as marks
+    for prefix, offset in scene.groups.items():  # side by side: each run's column
+        placement = np.eye(4)
+        placement[:3, 3] = offset
+        vis[_ROOT][prefix].set_transform(placement)
     dx, dy, dz = scene.camera_offset.tolist()
     # The camera sits in /Cameras/default/rotated, a frame turned +90 deg about x
     # (three.js is y-up): world (x, y, z) is (x, z, -y) there.
@@ -453,10 +388,11 @@ def send_scene(vis, scene: _Scene) -> None:
         alpha = float(node.color[3])
         material = mg.MeshPhongMaterial(color=_hex(node.color), opacity=alpha,
                                         transparent=alpha < 1.0, shininess=30.0,
-                                        specular=0x333333)
+                                        specular=0x333333, **(node.material or {}))
         handle.set_object(node.geometry, material)
-        handle.set_transform(node.transforms[0])
-        if node.transforms.shape[0] > 1:
+        if node.transforms.shape[0] == 1:
+            handle.set_transform(node.transforms[0])
+        else:  # the animation places it (a set_transform could land after a seek)
             positions = node.transforms[:, :3, 3].tolist()
             quaternions = [pin.Quaternion(np.ascontiguousarray(T[:3, :3])).coeffs().tolist()
                            for T in node.transforms]  # x, y, z, w: three.js's order
@@ -472,6 +408,11 @@ def _hex(rgb) -> int:
     """0xRRGGBB from r, g, b in [0, 1]."""
     r, g, b = (min(255, max(0, round(255 * float(c)))) for c in rgb[:3])
     return (r << 16) + (g << 8) + b
+
+
+def hex_color(rgb) -> int:
+    """0xRRGGBB from r, g, b in [0, 1] (meshcat's colour)."""
+    return _hex(rgb)
 
 
 # --------------------------------------------------------------------------- checks
@@ -530,11 +471,6 @@ def _check_placements(placements, n: int) -> np.ndarray:
         raise InvalidValue(f"payload_placements[{k}]", arr[k].round(6).tolist(),
                            "expected a rigid transform (orthonormal rotation, last row 0 0 0 1)")
     return arr
-
-
-def _check_positive(field: str, values: np.ndarray) -> None:
-    if not np.all(np.isfinite(values) & (values > 0)):
-        raise InvalidValue(field, values.tolist(), "lengths must be finite and > 0 [m]")
 
 
 def _frame_indices(times: np.ndarray, fps: float) -> np.ndarray:
