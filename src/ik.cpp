@@ -6,9 +6,10 @@
 // iteration. Damped Newton (Levenberg-Marquardt) on SE(3) per sample,
 // warm-started from the previous sample; then the joint rates and accelerations
 // through the pseudo-inverse of the task rows of the LOCAL tool Jacobian.
-// Kinematics and spatial algebra come from Pinocchio: framesForwardKinematics,
-// computeFrameJacobian, log6, Jlog6, SE3 actions, integrate, difference,
-// forwardKinematics + getFrameAcceleration for the drift J̇ q̇.
+// Kinematics and spatial algebra come from Pinocchio: forwardKinematics and
+// updateFramePlacement, computeJointJacobians + getFrameJacobian (the numbers of
+// computeFrameJacobian, which the Python calls), log6, Jlog6, SE3 actions,
+// integrate, difference, getFrameAcceleration for the drift J̇ q̇.
 
 // Pinocchio first: it sets the Boost.MPL limits that boost::python then uses.
 #include <pinocchio/fwd.hpp>
@@ -95,9 +96,7 @@ class ArmPlanner {
     Matrix6 Jlog;
     VectorXd e(d_);
     for (int it = 0; it < s_.max_iter; ++it) {
-      // One kinematic pass for the placement and the Jacobian (computeFrameJacobian's
-      // numbers, formed from the joint Jacobians of this pass).
-      pinocchio::computeJointJacobians(model_, data_, q);
+      pinocchio::forwardKinematics(model_, data_, q);
       pinocchio::updateFramePlacement(model_, data_, frame_);
       const SE3 tool_M_target = data_.oMf[frame_].actInv(target);
       const Vector6 err = pinocchio::log6(tool_M_target).toVector();
@@ -107,8 +106,7 @@ class ArmPlanner {
         *residual = err_norm;
         return true;
       }
-      J_.setZero();
-      pinocchio::getFrameJacobian(model_, data_, frame_, pinocchio::LOCAL, J_);
+      jacobian();
       // d log6(T^-1 T_d) / dq = -Jlog6(T_d^-1 T) J
       pinocchio::Jlog6(tool_M_target.inverse(), Jlog);
       const Matrix6x6Product full = Jlog * J_;
@@ -131,12 +129,13 @@ class ArmPlanner {
     return false;
   }
 
-  // planning.plan's rates at q: v from the tool twist, a from its acceleration
-  // (J̇ q̇ removed), plus the null-space posture terms of a redundant arm; returns
-  // the null-space rate (zero for a non-redundant arm).
+  // planning.plan's rates at q, right after solve() converged there (its kinematic
+  // pass is reused): v from the tool twist, a from its acceleration (J̇ q̇ removed),
+  // plus the null-space posture terms of a redundant arm; returns the null-space
+  // rate (zero for a non-redundant arm).
   void rates(const VectorXd &q, const VectorXd &seed, const Vector6 &nu_tool,
              const Vector6 &a_tool, VectorXd &v, VectorXd &a, VectorXd &null_rate) {
-    jacobian(q);
+    jacobian();
     for (Eigen::Index r = 0; r < d_; ++r) Je_.row(r) = J_.row(rows_[r]);
     // planning.joint_rates for both the rates and the accelerations: one SVD, one LU.
     Eigen::JacobiSVD<MatrixXd> svd(Je_, redundant() ? Eigen::ComputeThinU | Eigen::ComputeThinV
@@ -173,9 +172,12 @@ class ArmPlanner {
  private:
   using Matrix6x6Product = Eigen::Matrix<double, 6, Eigen::Dynamic>;
 
-  void jacobian(const VectorXd &q) {
+  // The LOCAL tool Jacobian at the configuration of the last forwardKinematics
+  // (computeFrameJacobian's numbers, without another kinematic pass).
+  void jacobian() {
+    pinocchio::computeJointJacobians(model_, data_);
     J_.setZero();
-    pinocchio::computeFrameJacobian(model_, data_, q, frame_, pinocchio::LOCAL, J_);
+    pinocchio::getFrameJacobian(model_, data_, frame_, pinocchio::LOCAL, J_);
   }
 
   // I - pinv(J) J, pinv as numpy.linalg.pinv (singular values above 1e-15 x the largest).
