@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from ..errors import MasterHelperError
+from ..motion.planning import plan_once
 from .runner import run
 from .scenario import load
 
@@ -60,7 +61,9 @@ def run_point(scenario: str | os.PathLike, overrides: dict, allocator: str | Non
     start = time.perf_counter()
     try:
         sc = load(scenario, overrides)
-        with tempfile.TemporaryDirectory(prefix="masterhelper-point-") as tmp:
+        # Points that share a reference (plant, allocator, payload keys) plan it once
+        # per worker process.
+        with tempfile.TemporaryDirectory(prefix="masterhelper-point-") as tmp, plan_once():
             summary = run(sc, Path(tmp) / "run", allocator, plots=False, replay=False).summary
     except MasterHelperError as exc:
         return {"allocator": allocator or "", "complete": False,
