@@ -6,11 +6,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.allocator import Allocator
+from ..control.object_feedback import ObjectPoseFeedback
 from ..control.robust import DEFAULT_VARIANT, RobustVariant, robust_variant
 from ..motion.planning import Reference, plan
 from ..sim.closed_chain import ClosedChain
 from ..sim.plant import Plant
 from ..sim.plants import make_plant, make_sensor
+from ..sim.sensors import SensorSuite, make_sensors
 from ..sim.simulator import Simulator
 from .scenario import Scenario
 
@@ -49,12 +51,30 @@ def plant_for(scenario: Scenario) -> Plant:
                       baumgarte=scenario.baumgarte)
 
 
+def sensors_for(scenario: Scenario) -> SensorSuite | None:
+    """The scenario's ``[sensors]`` (None if it has none), seeded by ``plant.seed``
+    unless a sensor sets its own."""
+    return make_sensors(scenario.team, scenario.sensors, scenario.control_dt,
+                        scenario.plant.seed)
+
+
+def object_feedback_for(scenario: Scenario) -> ObjectPoseFeedback | None:
+    """The scenario's object-level feedback (None when ``control.object_feedback``
+    is ``"none"``)."""
+    params = scenario.object_feedback
+    if not params.active:
+        return None
+    return ObjectPoseFeedback(scenario.team, params, scenario.control_dt)
+
+
 def simulator_for(scenario: Scenario, allocator: str | None = None) -> Simulator:
     """The scenario's plant driven by its controller (or ``allocator``), at the
-    scenario's rates, the controller reading through the scenario's sensor."""
+    scenario's rates, the controller reading through the scenario's sensors and
+    corrected by its object feedback."""
     return Simulator(plant_for(scenario), controller_for(scenario, allocator),
                      scenario.control_dt, scenario.sim_dt, max_residual=scenario.max_residual,
-                     sensor=make_sensor(scenario.team, scenario.plant))
+                     sensor=make_sensor(scenario.team, scenario.plant),
+                     sensors=sensors_for(scenario), object_feedback=object_feedback_for(scenario))
 
 
 def reference_for(scenario: Scenario, times: np.ndarray | None = None) -> Reference:

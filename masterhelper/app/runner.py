@@ -19,6 +19,7 @@ from ..control.state import ReferenceSample, TeamState
 from ..sim.closed_chain import ClosedChain
 from ..sim.log import Log
 from ..sim.plants import plant_engine
+from ..sim.settle import SettleResult, settle
 from ..sim.simulator import Simulator
 from .assemble import (
     chain_for,
@@ -98,6 +99,21 @@ def model_summary(scenario: Scenario, allocator: str, sim: Simulator) -> dict:
     return out
 
 
+def sensing_summary(scenario: Scenario, sim: Simulator, log: Log,
+                    settled: SettleResult | None) -> dict:
+    """The summary's ``sensors`` (rate, seed, stated and measured noise, per sensor),
+    ``object_feedback`` (gains, what it reads, the integral at the end) and ``settle``
+    (:meth:`SettleResult.report`) entries, each only where the run has it."""
+    out = {}
+    if sim.sensors is not None:
+        out["sensors"] = sim.sensors.report(len(log.t))
+    if sim.object_feedback is not None:
+        out["object_feedback"] = sim.object_feedback.report()
+    if settled is not None:
+        out["settle"] = settled.report(scenario.settle)
+    return out
+
+
 @dataclass
 class RunResult:
     """What :func:`run` produced."""
@@ -134,8 +150,16 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     ref = reference_for(scenario)
     sim = simulator_for(scenario, allocator)
     start = time.perf_counter()
+    settled: SettleResult | None = None
     with Interrupt() as stop:
-        log = sim.run(ref, progress=progress, should_stop=lambda: stop.flag)
+        if scenario.settle.wanted(plant_engine(scenario.plant.engine).compliant,
+                                  scenario.object_feedback.active):
+            settled = settle(sim, ref, scenario.settle, should_stop=lambda: stop.flag)
+        go_on = settled is None or settled.log.complete
+        log = sim.run(ref, progress=progress, reset=settled is None,
+                      should_stop=(lambda: stop.flag) if go_on else (lambda: True))
+        if not go_on:
+            log.stop_reason = settled.log.stop_reason or "interrupted during the settle"
     wall = time.perf_counter() - start
     summary = summarize(scenario=scenario.name, allocator=allocator, team=scenario.team,
                         log=log, control_dt=scenario.control_dt, sim_dt=scenario.sim_dt,
@@ -143,6 +167,7 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     if not log.complete:
         summary["stop_reason"] = log.stop_reason
     summary.update(model_summary(scenario, allocator, sim))
+    summary.update(sensing_summary(scenario, sim, log, settled))
     if order_search is not None:
         summary["order"] = order_search.as_json()
     title = f"{scenario.name} ({allocator})"
@@ -153,6 +178,10 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
             files.append(write_bytes(tmp / name, data))
         files.append(save_log(tmp / "log.npz", log, scenario.team,
                               scenario_path=str(scenario.path.resolve()), allocator=allocator))
+        if settled is not None:  # the settle's steps, apart from the motion's
+            files.append(save_log(tmp / "settle.npz", settled.log, scenario.team,
+                                  scenario_path=str(scenario.path.resolve()),
+                                  allocator=allocator))
         if (scenario.plots if plots is None else plots) and len(log.t) > 1:
             from .plots import write_plots  # matplotlib takes a second to import: on use
 

@@ -29,7 +29,9 @@ from ..control.robust import DEFAULT_VARIANT
 from ..errors import ScenarioError, close_matches
 from ..model.team import Team
 from ..motion.trajectories import Trajectory
+from ..control.object_feedback import ObjectFeedbackParams
 from ..sim.plants import PlantParams
+from ..sim.settle import SettleParams
 from .bundled import bundled_scenarios, scenarios_dir
 from .checker import short
 from .scenario_build import Builder
@@ -61,6 +63,9 @@ class Scenario:
         order_auto: ``control.order = "auto"``: the team is in file order here; the
             runner reorders it (:func:`masterhelper.app.order.resolve_order`) before it runs.
         squeeze_N: ``control.squeeze_N`` as one tension per linkage member [N], or None.
+        sensors: ``[sensors]``: per sensor present, its values (defaults filled).
+        object_feedback: ``control.object_feedback`` (mode ``"none"``: off).
+        settle: The settle's ``[simulation]`` keys (:mod:`masterhelper.sim.settle`).
         raw: The parsed TOML.
     """
 
@@ -86,6 +91,9 @@ class Scenario:
     robust_options: dict = field(default_factory=dict)
     order_auto: bool = False
     squeeze_N: list[float] | None = None
+    sensors: dict = field(default_factory=dict)
+    object_feedback: ObjectFeedbackParams = field(default_factory=ObjectFeedbackParams)
+    settle: SettleParams = field(default_factory=SettleParams)
     raw: dict = field(repr=False, default_factory=dict)
 
     def allocator_options(self, allocator: str) -> dict:

@@ -25,10 +25,11 @@ from ..sim.closed_chain import baumgarte_for
 from ..sim.plants import PLANTS, PlantParams
 from .checker import join_key
 from .scenario_arms import ArmBuilder, arm_key
+from .scenario_sensing import SensingBuilder
 from .schema import schema
 
 
-class Builder(ArmBuilder):
+class Builder(ArmBuilder, SensingBuilder):
     """Checks the parsed TOML against the schema and builds the scenario's objects."""
 
     def build(self) -> dict:
@@ -95,6 +96,9 @@ class Builder(ArmBuilder):
             baumgarte = baumgarte_for(sim_dt)
         elif len(baumgarte) != 2 or min(baumgarte) < 0:
             self.fail("simulation.baumgarte", f"expected [Kp, Kd] >= 0, got {baumgarte!r}")
+        sensors = self.sensors(top["sensors"], SCHEMA, control_dt)
+        object_feedback = self.object_feedback(control["object_feedback"], sensors)
+        settle = self.settle(sim)
         name = top["name"] if top["name"] is not None else self.path.stem
         if not name.strip() or name in (".", "..") or "/" in name or os.sep in name:
             self.fail("name", f"{name!r} cannot name the default output folder runs/<name>; "
@@ -108,7 +112,7 @@ class Builder(ArmBuilder):
             max_residual=sim["max_residual"], output_dir=out["dir"], plots=out["plots"],
             replay=out["replay"], options=options, plant=plant, robust=robust,
             robust_options=robust_options, order_auto=order_auto, squeeze_N=squeeze,
-            raw=self.raw)
+            sensors=sensors, object_feedback=object_feedback, settle=settle, raw=self.raw)
 
     def squeeze(self, value, team: Team) -> list[float] | None:
         """``control.squeeze_N``, one tension per member of the team's virtual linkage."""

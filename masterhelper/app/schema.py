@@ -11,12 +11,14 @@ its ``[plant.<name>]``, an allocator its ``[control.options.<name>]`` options.
 from __future__ import annotations
 
 from ..control import REGISTRY as ALLOCATORS
+from ..control.object_feedback import KEYS as OBJECT_FEEDBACK_KEYS
 from ..control.robust import DEFAULT_VARIANT, ROBUST_VARIANTS
 from ..keys import Key
 from ..motion.trajectories import TRAJECTORIES
-from ..sim import PLANTS
+from ..sim import PLANTS, SENSORS
 from ..sim.closed_chain import DEFAULT_SIM_DT
 from ..sim.plants import DEFAULT_ENGINE
+from ..sim.settle import KEYS as SETTLE_KEYS
 
 __all__ = ["CORE", "SCHEMA", "Key", "describe_schema", "schema"]
 
@@ -38,6 +40,8 @@ CORE: dict[str, dict[str, Key]] = {
         "plant": Key("table", {}, "the simulated world where it differs from the controller's "
                      "model (defaults: the model itself)"),
         "output": Key("table", {}, "what `run` writes and where"),
+        "sensors": Key("table", {}, "sensors beyond the joints, one [sensors.<name>] table "
+                       "each (absent: not there; README, \"Compliant grasps\")"),
     },
     "world": {
         "gravity": Key("vec3", [0.0, 0.0, -9.81], "gravity acceleration in the world [m/s^2]"),
@@ -99,6 +103,10 @@ CORE: dict[str, dict[str, Key]] = {
         "squeeze_N": Key("any", None, "commanded squeeze: tension added along every virtual-"
                          "linkage member [N], one number or one per member (negative "
                          "squeezes; README, \"Commanded squeeze\")"),
+        "object_feedback": Key("any", "none", "\"none\", \"pose\" (the measured object "
+                               "pose corrects the arms' references; needs "
+                               "[sensors.object_pose]) or a [control.object_feedback] table "
+                               "(mode and gains)"),
     },
     "simulation": {
         "dt": Key("float", DEFAULT_SIM_DT, "simulation step [s]; divides the control period",
@@ -109,6 +117,7 @@ CORE: dict[str, dict[str, Key]] = {
                          "critically damped at 1/(50 dt) if absent"),
         "max_residual": Key("float", 1e-2, "tool-grasp gap that stops the run [m]",
                             positive=True),
+        **SETTLE_KEYS,
     },
     "plant": {
         "payload_mass_scale": Key("float", 1.0, "true payload mass / model mass (its "
@@ -169,6 +178,10 @@ def schema() -> dict[str, dict[str, Key]]:
         if cls.KEYS:
             out["plant"][name] = Key("table", {}, f"[plant.{name}]: that engine's settings "
                                      f"(engine = \"{name}\")")
+    out["sensors"] = {name: Key("table", None, f"[sensors.{name}]: {cls.summary}")
+                      for name, cls in SENSORS.items()}
+    for name, cls in SENSORS.items():
+        out[f"sensors.{name}"] = cls.keys()
     sections = {}
     for section, keys in out.items():
         sections[section] = keys
@@ -176,6 +189,7 @@ def schema() -> dict[str, dict[str, Key]]:
             for name, cls in TRAJECTORIES.items():
                 sections[f"trajectory:{name}"] = cls.schema()
         if section == "control":
+            sections["control.object_feedback"] = dict(OBJECT_FEEDBACK_KEYS)
             for name, cls in ROBUST_VARIANTS.items():
                 if cls.KEYS:
                     sections[f"control.{name}"] = dict(cls.KEYS)

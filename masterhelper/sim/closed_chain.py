@@ -95,6 +95,8 @@ class ClosedChain(Plant):
                                               for s in self.v_slices])
         #: The full state (arms in cascade order, then the object).
         self.q, self.v = pin.neutral(model), np.zeros(model.nv)
+        #: The full generalized force last held (zero before the first advance).
+        self.tau_held = np.zeros(model.nv)
 
     # ------------------------------------------------------------ state
     def object_configuration(self, pose: pin.SE3) -> np.ndarray:
@@ -166,6 +168,17 @@ class ClosedChain(Plant):
             self.v[self.v_slices[i]] = v[i]
         self.q[self.object_q] = self.object_configuration(object_pose)
         self.v[self.object_v] = self.object_velocity(object_twist)
+        self.tau_held = np.zeros(self.model.nv)
+
+    def tool_wrenches(self) -> np.ndarray:
+        """See :meth:`Plant.tool_wrenches`: ``-lambda`` of the constrained forward
+        dynamics at the current state under the torques last held (plus friction)."""
+        tau = self.tau_held
+        if self.friction is not None:
+            tau = tau.copy()
+            tau[self.arm_velocities] += self.friction.torque(self.v[self.arm_velocities])
+        self.forward_dynamics(self.q, self.v, tau)
+        return self.arm_wrenches_on_object()
 
     def reset_on_reference(self, ref: Reference, k: int) -> None:
         """Put the chain on reference sample k."""
@@ -181,6 +194,7 @@ class ClosedChain(Plant):
         sub-step) and with ``self.compiled = False``, in the Python loop below, the
         specification the compiled one is tested against."""
         tau = self.full_torque(torques)
+        self.tau_held = tau  # what tool_wrenches() reads the constraint under
         steps = int(round(duration / dt))
         if self.compiled and self.friction is None:
             self.q, self.v, lam = self.compiled_substeps(self.q, self.v, tau, dt, steps)

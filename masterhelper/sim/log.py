@@ -80,6 +80,10 @@ class Log:
     #: The object's pose error ``log6(ref^-1 pose)`` (LOCAL, [linear; angular]) that
     #: ``position_error`` / ``orientation_error`` are the norms of, shape (N, 6) [m; rad].
     object_error: np.ndarray | None = None
+    #: Sensor readings next to their truths (``sensor/<name>/reading``, ``/true``) and
+    #: the object feedback's error and correction (``object_feedback/...``), by name,
+    #: one row per step (:mod:`masterhelper.sim.sensors`); empty without them.
+    sensors: dict = field(default_factory=dict)
 
 
 class Recorder:

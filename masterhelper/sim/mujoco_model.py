@@ -345,6 +345,12 @@ def team_spec(team: Team, *, dt: float, solref, solimp, integrator: str,
             eq.solref = list(solref)
         if solimp is not None:
             eq.solimp = list(solimp)
+        # Wrist force/torque at the tool site (what sim/sensors_ft.py reads): the
+        # interaction between the tool site's body and its parent, in the site frame.
+        for kind, suffix in ((mj.mjtSensor.mjSENS_FORCE, "force"),
+                             (mj.mjtSensor.mjSENS_TORQUE, "torque")):
+            spec.add_sensor(name=f"{arm.name}/ft_{suffix}", type=kind,
+                            objtype=mj.mjtObj.mjOBJ_SITE, objname=f"{arm.name}/{TOOL_SITE}")
         for j in range(1, arm.model.njoints):
             name = f"{arm.name}/{arm.model.names[j]}"
             act = spec.add_actuator(name=name, target=name, trntype=mj.mjtTrn.mjTRN_JOINT)

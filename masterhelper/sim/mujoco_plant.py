@@ -148,6 +148,16 @@ class MujocoPlant(Plant):
                            else pin.rpy.rpyToMatrix(0.1, -0.2, 0.3), np.zeros(3)),
                    np.zeros(6))
         self._check_object_jacobian()
+        # sensordata rows of each tool's [force; torque] (mujoco_model adds the sensors)
+        adr = []
+        for a in team.arms:
+            ids = [mj.mj_name2id(m, mj.mjtObj.mjOBJ_SENSOR, f"{a.name}/ft_{k}")
+                   for k in ("force", "torque")]
+            adr.append(np.concatenate([m.sensor_adr[i] + np.arange(3) for i in ids]))
+        self._ft_index = np.stack(adr)
+        #: Whether each tool site's body carries no mass (its F/T reading is the weld's).
+        self.massless_tools = [float(m.body_subtreemass[m.site_bodyid[s]]) == 0.0
+                               for s in self.tool_sites]
 
     # ------------------------------------------------------------ settings
     def settings(self) -> dict:
@@ -241,6 +251,14 @@ class MujocoPlant(Plant):
         return Advance(applied=[applied[ix].copy() for ix in self.actuators],
                        wrenches=at_tools, residual_position=pos, residual_orientation=rot)
 
+    def tool_wrenches(self) -> np.ndarray:
+        """See :meth:`Plant.tool_wrenches`: MuJoCo's own ``force`` and ``torque``
+        sensors at each tool site (``data.sensordata`` after an ``mj_forward`` at the
+        current state, the last torques still in ``data.ctrl``). The tool sites sit on
+        massless tool bodies, so the reading is the weld's wrench on the object."""
+        self._mj.mj_forward(self.model, self.data)
+        return self.data.sensordata[self._ft_index][:, self.team.rows].copy()
+
     def _object_jacobian(self) -> np.ndarray:
         """O's LOCAL Jacobian w.r.t. the object's joints, task rows, from
         ``mj_jacBody``: shape (dim, ndof). Virtual work: ``Q = J_O^T w_O``."""
@@ -321,6 +339,7 @@ class MujocoEngine(PlantEngine):
 
     name = "mujoco"
     summary = "MuJoCo, welded grasps; see [plant.mujoco]"
+    compliant = True
     KEYS = {
         "solref": Key("floats", None, "the welds' solref [timeconst s, dampratio] (MuJoCo's "
                       "default (0.02, 1) if absent)"),

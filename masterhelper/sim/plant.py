@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ..errors import MasterHelperError
 from ..model.team import Team
 
 
@@ -101,3 +102,21 @@ class Plant(ABC):
     @abstractmethod
     def object_pose(self) -> pin.SE3:
         """World placement of the object frame O now."""
+
+    def tool_wrenches(self) -> np.ndarray:
+        """What a wrist force/torque sensor at each tool reads now: the wrench arm i
+        applies on the object, at its tool in T_i (LOCAL), task rows, at the current
+        state under the torques last applied (zero before the first
+        :meth:`advance`), shape (m, dim) [N; N m]. The same convention as
+        :attr:`Advance.wrenches`, but at an instant instead of a period's mean.
+
+        Raises:
+            MasterHelperError: the engine cannot tell (the default).
+        """
+        raise MasterHelperError(f"the plant {type(self).__name__} gives no tool wrenches: "
+                                "it cannot carry a wrist force/torque sensor")
+
+    @property
+    def gives_tool_wrenches(self) -> bool:
+        """Whether :meth:`tool_wrenches` is implemented."""
+        return type(self).tool_wrenches is not Plant.tool_wrenches

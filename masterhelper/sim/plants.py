@@ -113,6 +113,9 @@ class PlantEngine(ABC):
     summary: ClassVar[str] = ""
     #: Keys of its ``[plant.<name>]`` table.
     KEYS: ClassVar[dict[str, Key]] = {}
+    #: Whether its grasps give under load (soft welds): a run with object feedback
+    #: settles on the hold first (:mod:`masterhelper.sim.settle`, ``"auto"``).
+    compliant: ClassVar[bool] = False
 
     @classmethod
     def check(cls, given: dict) -> dict:

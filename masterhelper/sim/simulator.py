@@ -21,6 +21,7 @@ from ..motion.planning import Reference
 from .log import Log, Recorder, load_share_norms
 from .plant import Plant
 from .sensor import Sensor
+from .sensors import SensorSuite
 
 
 class Simulator:
@@ -35,11 +36,16 @@ class Simulator:
         max_residual: A tool–grasp gap above this [m] stops the run.
         sensor: What the controller reads of the plant's state (noise, delay); the
             state itself if None.
+        sensors: The scenario's other sensors (object pose, wrist F/T), read once per
+            step (:mod:`masterhelper.sim.sensors`); none if None.
+        object_feedback: An outer loop that corrects each step's reference from the
+            sensors' readings (:mod:`masterhelper.control.object_feedback`); none if None.
     """
 
     def __init__(self, plant: Plant, controller: Allocator,
                  control_dt: float, sim_dt: float, max_residual: float = 1e-2,
-                 sensor: Sensor | None = None):
+                 sensor: Sensor | None = None, sensors: SensorSuite | None = None,
+                 object_feedback=None):
         if not (control_dt > 0 and sim_dt > 0):
             raise InvalidValue("simulation.dt", (control_dt, sim_dt), "time steps must be > 0 s")
         ratio = control_dt / sim_dt
@@ -51,9 +57,12 @@ class Simulator:
         self.substeps = int(round(ratio))
         self.max_residual = float(max_residual)
         self.sensor = sensor if sensor is not None and not sensor.exact else None
+        self.sensors, self.object_feedback = sensors, object_feedback
+        if sensors is not None:
+            sensors.check_plant(plant)
 
     def run(self, ref: Reference, progress: Callable[[int, int], None] | None = None,
-            should_stop: Callable[[], bool] | None = None) -> Log:
+            should_stop: Callable[[], bool] | None = None, reset: bool = True) -> Log:
         """Simulate from the reference's first sample to its last.
 
         Row k of the log is the control step from ``t[k]`` to ``t[k] + control_dt``:
@@ -67,6 +76,8 @@ class Simulator:
             ref: Reference sampled at the control period.
             progress: Called as ``progress(k, N)`` now and then.
             should_stop: Polled each step; True ends the run early (log marked incomplete).
+            reset: Put the plant on the reference's first sample first (False: go on
+                from where it is, e.g. after a settle, :mod:`masterhelper.sim.settle`).
 
         Returns:
             The :class:`Log`; ``complete`` is False if the run was stopped.
@@ -79,8 +90,12 @@ class Simulator:
         team = ctrl.team
         N = len(ref.times)
         m = team.m
-        plant.reset([ref.q[i][0] for i in range(m)], [ref.v[i][0] for i in range(m)],
-                    ref.object_poses[0], ref.object_twists[0])
+        if reset:
+            plant.reset([ref.q[i][0] for i in range(m)], [ref.v[i][0] for i in range(m)],
+                        ref.object_poses[0], ref.object_twists[0])
+        outer = [x for x in (self.sensors, self.object_feedback) if x is not None]
+        for x in outer:
+            x.begin()
         steps = N - 1
         rec = Recorder(team, steps)
         stop_reason = ""
@@ -90,9 +105,15 @@ class Simulator:
             t = float(ref.times[k])
             read_q, read_v = (qs, vs) if self.sensor is None else self.sensor.read(qs, vs)
             sample = ReferenceSample.of(ref, k)
+            state = TeamState(team, read_q, read_v)
+            if outer:  # the sensors' readings, and the outer loop on them
+                readings = self.sensors.read(plant) if self.sensors is not None else {}
+                if self.object_feedback is not None:
+                    sample = self.object_feedback.correct(state, sample, ref.object_poses[k],
+                                                          readings["object_pose"])
             tic = _time.perf_counter()
             try:
-                step = ctrl.allocate(TeamState(team, read_q, read_v), sample)
+                step = ctrl.allocate(state, sample)
             except MasterHelperError as exc:  # e.g. an infeasible QP allocation
                 stop_reason = f"t = {t:.4g} s: {exc}"
                 break
@@ -124,4 +145,6 @@ class Simulator:
                 progress(k + 1, steps)
         log = rec.finish(rec.filled, complete=not stop_reason, stop_reason=stop_reason)
         log.controller_seconds = controller_time
+        for x in outer:
+            log.sensors.update(x.arrays(len(log.t)))
         return log
