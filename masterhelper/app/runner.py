@@ -24,9 +24,11 @@ from ..sim.simulator import Simulator
 from .assemble import (
     chain_for,
     controller_for,
+    object_feedback_for,
     plant_for,
     reference_for,
     robust_for,
+    sensors_for,
     simulator_for,
     variant_for,
 )
@@ -38,7 +40,8 @@ from .replay_story import run_arrays
 from .scenario import Scenario
 
 __all__ = ["VERIFY_TOLERANCE", "RunResult", "chain_for", "controller_for", "model_summary",
-           "plant_for", "reference_for", "robust_for", "run", "simulator_for", "verify"]
+           "object_feedback_for", "plant_for", "reference_for", "robust_for", "run",
+           "sensing_summary", "sensors_for", "simulator_for", "verify"]
 
 VERIFY_TOLERANCE = 1e-8
 
