@@ -25,11 +25,11 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
+from ..control.object_feedback import ObjectFeedbackParams
 from ..control.robust import DEFAULT_VARIANT
 from ..errors import ScenarioError, close_matches
 from ..model.team import Team
 from ..motion.trajectories import Trajectory
-from ..control.object_feedback import ObjectFeedbackParams
 from ..sim.plants import PlantParams
 from ..sim.settle import SettleParams
 from .bundled import bundled_scenarios, scenarios_dir

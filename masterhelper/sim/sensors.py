@@ -95,6 +95,7 @@ class SensorModel(ABC):
 
     def check_plant(self, plant: Plant) -> None:
         """Raise if ``plant`` cannot carry this sensor (none by default)."""
+        return None
 
     @abstractmethod
     def truth(self, plant: Plant):
