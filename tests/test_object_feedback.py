@@ -60,7 +60,9 @@ SOFT = {"plant.engine": "mujoco", "simulation.duration": 0.2, "simulation.settle
 
 @pytest.fixture(scope="module")
 def with_feedback(tmp_path_factory):
-    sc = load("ur5_pair_box", {**SOFT, "control.object_feedback": "pose",
+    # gains of a faster loop than the defaults, so that 0.8 s of settle shows the effect
+    gains = {"mode": "pose", "kp": 1.0, "ki": 10.0}
+    sc = load("ur5_pair_box", {**SOFT, "control.object_feedback": gains,
                                "sensors.object_pose": {}})
     return run(sc, tmp_path_factory.mktemp("fb") / "run")
 

@@ -18,7 +18,10 @@ The loop, at each control step (all twists LOCAL, ``[linear; angular]``):
 2. A PI law, ``u = K_P e + z``, ``z = K_I \int e dt`` (explicit Euler at the
    control period, each component of ``z`` clamped to ``[-windup, windup]``).
    The integral removes the static grasp deflection; ``K_P`` speeds the
-   answer to a changing one.
+   answer to a changing one. The defaults (0.5, 5 /s) keep the loop well below
+   the joint feedback's bandwidth: at (1, 10 /s) the ring of six UR5s, whose
+   wrists sit at their limits, went into a growing orientation oscillation
+   (README, "Compliant grasps").
 3. The object-level reference the arms' references are derived from moves
    against the error: ``X_c = X_d exp6(-u)``.
 4. Through the grasp map: arm i's tool reference is ``X_c g_i`` with ``g_i``
@@ -62,9 +65,9 @@ MODES = ("none", "pose")
 KEYS: dict[str, Key] = {
     "mode": Key("str", "pose", "\"pose\": the measured object pose corrects the arms' "
                 "references (needs [sensors.object_pose]); \"none\": off"),
-    "kp": Key("float", 1.0, "proportional gain K_P on the object's pose error [1]",
+    "kp": Key("float", 0.5, "proportional gain K_P on the object's pose error [1]",
               nonnegative=True),
-    "ki": Key("float", 10.0, "integral gain K_I [1/s]", nonnegative=True),
+    "ki": Key("float", 5.0, "integral gain K_I [1/s]", nonnegative=True),
     "windup": Key("float", 0.05, "bound on each component of the integral term [m or rad]",
                   positive=True),
 }
