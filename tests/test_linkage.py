@@ -6,13 +6,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from masterhelper.app.internal import internal_force_summary
 from masterhelper.control import ErhartHircheController
 from masterhelper.errors import CoincidentGrasps, DegenerateLinkage, InvalidValue
 from masterhelper.model.linkage import (
     PLANAR_ROWS,
     VirtualLinkage,
     check_squeeze,
-    internal_force_summary,
 )
 
 from conftest import random_placement, random_team

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..model.linkage import internal_force_summary
+from ..model.linkage import VirtualLinkage
 from ..model.team import Team
 from ..sim.log import Log, team_linkage
 
@@ -63,3 +63,28 @@ def internal_summary(team: Team, log: Log, squeeze_N: Sequence[float] | None = N
 
 def _max(x: np.ndarray) -> float:
     return float(np.max(x)) if len(x) else 0.0
+
+
+def internal_force_summary(linkage: VirtualLinkage, wrenches: np.ndarray) -> dict:
+    """The extremes a summary reports, over members (or grasps) and time.
+
+    Args:
+        linkage: The team's linkage.
+        wrenches: Arm wrenches over time, shape (N, m, dim) (a log's ``wrenches``).
+
+    Returns:
+        ``{"method": "virtual-linkage", "max_tension_N", "max_compression_N"
+        (as a positive number), "max_internal_moment_Nm" (largest per-grasp
+        moment vector's norm)}``, plus ``"max_normal_force_N"`` for coplanar
+        6-D teams. Zero where the team has no members.
+    """
+    lf = linkage.decompose(wrenches)
+    t = lf.tensions
+    moments = np.linalg.norm(linkage.grasp_moments(lf.moments), axis=-1)
+    out = {"method": "virtual-linkage",
+           "max_tension_N": float(max(0.0, t.max())) if t.size else 0.0,
+           "max_compression_N": float(max(0.0, -t.min())) if t.size else 0.0,
+           "max_internal_moment_Nm": float(moments.max()) if moments.size else 0.0}
+    if linkage.n_normal:
+        out["max_normal_force_N"] = float(np.abs(lf.normal).max()) if lf.normal.size else 0.0
+    return out

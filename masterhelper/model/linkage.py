@@ -73,39 +73,8 @@ preprint (J. Flight and C. Gosselin, arXiv:2603.11431) also surfaced; its
 abstract says it identifies shortcomings in current load-distribution
 approaches; it was not read further.
 
-Members and moments, by team
-----------------------------
-6-D teams (6 rows per grasp, ``6 m`` unknowns = ``6 + members + moments``):
-
-* m = 1: the resultant only.
-* m = 2: one member and 5 internal moments. Forces at two points cannot make a
-  moment about the line joining them, so the resultant's moment about that
-  line must come from the grasps' moments; it is shared equally and is not
-  internal. Internal are the two grasps' moments across the member (2 each,
-  along ``u``, ``v`` of the member frame) and the twist about it,
-  ``(n_1 - n_0) . e / 2`` with 0-based grasp indices and ``e`` the unit vector
-  from grasp 0 to grasp 1 (positive: grasp 1 turns positively about ``e``,
-  grasp 0 negatively). The member frame has ``e`` as its x axis
-  and is ``pin.Quaternion.FromTwoVectors(x, e)``.
-* m = 3: the triangle, 3 tensions, 9 internal moments (3 per grasp).
-* m >= 4, grasps not all in one plane: 3m - 6 members (a statically
-  determinate truss), 3m internal moments. Members are chosen
-  deterministically: the **base triangle** is the triple of grasps with the
-  largest area (first such in index order); then the other grasps are added in
-  index order, and each new grasp is joined to the grasps already placed,
-  nearest first (ties by index), keeping a member only if it makes the truss
-  stiffer (its force pattern is independent of those kept, relative tolerance
-  :data:`RIGIDITY_TOL`). This is a Henneberg-type construction: generically each
-  new grasp gets the 3 members to its nearest placed neighbours.
-* m >= 4, grasps all in one plane (a ring of arms around a disc): no set of
-  members can carry forces normal to the plane, so the truss has 2m - 3
-  in-plane members (same rule) and the remaining m - 3 internal forces are
-  **normal forces** [N]: for each grasp k not in the base triangle (a, b, c),
-  a force along the plane's normal at k balanced by forces at a, b, c in
-  proportion to k's barycentric coordinates in that triangle.
-
-Planar teams (rows (fx, fy, tz)): m = 1 the resultant only; m >= 2 have 2m - 3
-in-plane members (same rule) and m internal moments (tz at each grasp).
+How the members and moments are chosen for each team size, planar and
+coplanar teams included: :mod:`masterhelper.model.linkage_members`.
 
 Grasps that coincide raise :class:`CoincidentGrasps`; three or more grasps on
 one line (forces along the line cannot be told apart from shear across it)
@@ -114,34 +83,33 @@ raise :class:`DegenerateLinkage`.
 All spatial algebra is Pinocchio's: wrenches move with ``SE3`` dual action
 matrices (``toDualActionMatrix``); the grasp points' geometry (member
 directions, areas) is plain vector arithmetic.
-
-Length: about 610 lines, over the house's 400: the member choice, the
-moment bases for m = 1, 2 and more, planar and coplanar teams, and the squeeze
-are one invertible map, and split they would each need the others' bases.
 """
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from ..errors import CoincidentGrasps, DegenerateLinkage, InvalidValue, ShapeError
+from ..errors import DegenerateLinkage, InvalidValue, ShapeError
+from .linkage_members import (
+    LENGTH_TOL,
+    RIGIDITY_TOL,
+    SPREAD_TOL,
+    check_distinct,
+    choose_members,
+    member_count,
+    member_pattern,
+    moment_rows,
+    node_order,
+    normal_modes,
+)
 from .team import check_placement
 
-#: Grasp points closer than this [m] coincide.
-LENGTH_TOL = 1e-6
-
-#: Relative spread (singular value over the largest) below which grasp points
-#: count as collinear or coplanar.
-SPREAD_TOL = 1e-9
-
-#: Relative residual below which a member's force pattern counts as dependent
-#: on the members already kept.
-RIGIDITY_TOL = 1e-6
+__all__ = ["LENGTH_TOL", "PLANAR_ROWS", "RIGIDITY_TOL", "SPATIAL_ROWS", "SPREAD_TOL",
+           "LinkageForces", "VirtualLinkage", "check_squeeze"]
 
 #: Task rows (indices into a 6-D spatial vector) of planar and 6-D teams.
 PLANAR_ROWS = np.array([0, 1, 5])
@@ -205,13 +173,13 @@ class VirtualLinkage:
         torque_rows = np.arange(self._k, d)
 
         # Per grasp: T_i -> (grasp point, O axes), and (grasp point, O axes) -> O.
-        to_point = [self._reduce(pin.SE3(g.rotation, np.zeros(3)).toDualActionMatrix())
+        to_point = [_reduce(self.rows, pin.SE3(g.rotation, np.zeros(3)).toDualActionMatrix())
                     for g in self.grasps]
-        to_object = [self._reduce(pin.SE3(np.eye(3), g.translation).toDualActionMatrix())
+        to_object = [_reduce(self.rows, pin.SE3(np.eye(3), g.translation).toDualActionMatrix())
                      for g in self.grasps]
         X = _block_diag(to_point)
         # Back from (grasp point, O axes) to T_i, for the squeeze.
-        X_inv = _block_diag([self._reduce(pin.SE3(g.rotation, np.zeros(3)).inverse()
+        X_inv = _block_diag([_reduce(self.rows, pin.SE3(g.rotation, np.zeros(3)).inverse()
                                           .toDualActionMatrix()) for g in self.grasps])
         G_point = np.hstack(to_object)
         #: Grasp map ``G``, shape (dim, dim m): ``G @ F.ravel()`` is the resultant.
@@ -219,32 +187,32 @@ class VirtualLinkage:
 
         points = np.array([g.translation[:self._k] for g in self.grasps])
         self._points = points
-        self._check_distinct(points)
+        check_distinct(points)
         self.coplanar = False
-        self._normal_axis = np.zeros(3)
-        self._base: tuple[int, ...] = ()
         self._member_frame = np.eye(3)
         if m == 1:
             members: list[tuple[int, int]] = []
-            normal_modes = np.zeros((self._k * m, 0))
-            moment_rows = np.zeros((0, d * m))
+            normals = np.zeros((self._k * m, 0))
+            moments = np.zeros((0, d * m))
             labels: list[str] = []
         else:
-            order = self._node_order(points)
-            target = self._member_count(points)
-            members = self._choose_members(points, order, target)
-            normal_modes = self._normal_modes(points) if self.coplanar else \
+            nodes = node_order(points, self.planar)
+            self.coplanar = nodes.coplanar
+            members = choose_members(points, nodes.order,
+                                     member_count(m, self.planar, self.coplanar))
+            normals = normal_modes(points, nodes) if self.coplanar else \
                 np.zeros((self._k * m, 0))
-            moment_rows, labels = self._moment_rows(points, torque_rows)
+            moments, labels, self._member_frame = moment_rows(points, torque_rows,
+                                                              self.planar, d)
 
         #: Members (i, j), i < j, 0-based grasp indices (cascade order), in the
         #: order of :attr:`LinkageForces.tensions`.
         self.members: list[tuple[int, int]] = members
         #: What each internal moment is, in the order of :attr:`LinkageForces.moments`.
         self.moment_labels: list[str] = labels
-        P = np.column_stack([self._pattern(points, i, j) for i, j in members]) if members \
+        P = np.column_stack([member_pattern(points, i, j) for i, j in members]) if members \
             else np.zeros((self._k * m, 0))
-        B = np.hstack([P, normal_modes])
+        B = np.hstack([P, normals])
         # Coordinates of the cancelling forces in the member (and normal) basis,
         # along the forces that carry the resultant: B^+ (B's columns span the
         # null space of the forces' map to O; its complement, the row space, is
@@ -257,7 +225,7 @@ class VirtualLinkage:
         F_cols = np.concatenate([i * d + force_rows for i in range(m)])
         T[:, F_cols] = T_force
 
-        D_point = np.vstack([G_point, T, moment_rows])
+        D_point = np.vstack([G_point, T, moments])
         if D_point.shape != (d * m, d * m):  # a counting error, not a user error
             raise RuntimeError(f"virtual linkage is {D_point.shape}, expected square {d * m}")
         D = D_point @ X
@@ -274,8 +242,8 @@ class VirtualLinkage:
         P_full[F_cols] = P
         self._S = X_inv @ P_full
         self.n_members = len(members)
-        self.n_moments = moment_rows.shape[0]
-        self.n_normal = normal_modes.shape[1]
+        self.n_moments = moments.shape[0]
+        self.n_normal = normals.shape[1]
 
     @classmethod
     def of(cls, team) -> VirtualLinkage:
@@ -419,133 +387,6 @@ class VirtualLinkage:
         """Human names of the members, e.g. ``"master-helper"``, from arm names."""
         return [f"{names[i]}-{names[j]}" for i, j in self.members]
 
-    # ------------------------------------------------------------ building
-    def _reduce(self, matrix: np.ndarray) -> np.ndarray:
-        return matrix[np.ix_(self.rows, self.rows)]
-
-    def _check_distinct(self, points: np.ndarray) -> None:
-        for i, j in itertools.combinations(range(self.m), 2):
-            dist = float(np.linalg.norm(points[j] - points[i]))
-            if dist < LENGTH_TOL:
-                raise CoincidentGrasps(i, j, dist)
-
-    def _spread(self, points: np.ndarray) -> np.ndarray:
-        """Singular values of the centred grasp points, relative to the largest."""
-        s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
-        return s / s[0]
-
-    def _node_order(self, points: np.ndarray) -> list[int]:
-        """Base triangle (largest area, first in index order) first, then the rest."""
-        m = self.m
-        if m == 2:
-            return [0, 1]
-        spread = self._spread(points)
-        if spread[1] <= SPREAD_TOL:
-            raise DegenerateLinkage("team.grasps", np.round(points, 6).tolist(),
-                                    f"the {m} grasps lie on one line; a virtual linkage needs "
-                                    "3 or more grasps off a common line (or only 2 grasps)")
-        best, area = None, -1.0
-        for tri in itertools.combinations(range(m), 3):
-            a, b, c = (np.append(points[t], 0.0) if self.planar else points[t] for t in tri)
-            s = 0.5 * float(np.linalg.norm(np.cross(b - a, c - a)))
-            if s > area * (1 + 1e-12):
-                best, area = tri, s
-        self._base = best
-        if not self.planar and m >= 4 and spread[2] <= SPREAD_TOL:
-            self.coplanar = True
-            a, b, c = (points[t] for t in best)
-            nrm = np.cross(b - a, c - a)
-            self._normal_axis = nrm / np.linalg.norm(nrm)
-        return list(best) + [i for i in range(m) if i not in best]
-
-    def _member_count(self, points: np.ndarray) -> int:
-        m = self.m
-        if m == 2:
-            return 1
-        if self.planar or self.coplanar:
-            return 2 * m - 3
-        return 3 * m - 6
-
-    def _pattern(self, points: np.ndarray, i: int, j: int) -> np.ndarray:
-        """Unit-tension forces of member (i, j): -e at i, +e at j, e from i to j;
-        stacked per grasp in O's axes, shape (k m,)."""
-        k = self._k
-        e = points[j] - points[i]
-        e = e / np.linalg.norm(e)
-        p = np.zeros(k * self.m)
-        p[i * k:(i + 1) * k] = -e
-        p[j * k:(j + 1) * k] = e
-        return p
-
-    def _choose_members(self, points: np.ndarray, order: list[int], target: int):
-        kept: list[tuple[int, int]] = []
-        basis: list[np.ndarray] = []
-        for pos in range(1, len(order)):
-            node = order[pos]
-            placed = sorted(order[:pos],
-                            key=lambda j: (float(np.linalg.norm(points[j] - points[node])), j))
-            for other in placed:
-                p = self._pattern(points, other, node)
-                r = p.copy()
-                for q in basis:  # modified Gram-Schmidt
-                    r -= (q @ r) * q
-                norm = float(np.linalg.norm(r))
-                if norm > RIGIDITY_TOL * float(np.linalg.norm(p)):
-                    basis.append(r / norm)
-                    kept.append((min(other, node), max(other, node)))
-        if len(kept) != target:
-            raise DegenerateLinkage(
-                "team.grasps", np.round(points, 6).tolist(),
-                f"only {len(kept)} of {target} independent members: the grasps are nearly "
-                "coplanar (or collinear); move a grasp off their common plane or into it")
-        return sorted(kept)
-
-    def _normal_modes(self, points: np.ndarray) -> np.ndarray:
-        """Coplanar 6-D teams: per grasp outside the base triangle, a normal force
-        balanced at the triangle's grasps by its barycentric coordinates."""
-        a, b, c = self._base
-        n = self._normal_axis
-        A = np.vstack([points[[a, b, c]].T, np.ones(3)])  # (4, 3)
-        modes = []
-        for k in range(self.m):
-            if k in self._base:
-                continue
-            lam = np.linalg.lstsq(A, np.append(points[k], 1.0), rcond=None)[0]
-            mode = np.zeros(3 * self.m)
-            mode[3 * k:3 * k + 3] = n
-            for w, node in zip(lam, (a, b, c)):
-                mode[3 * node:3 * node + 3] -= w * n
-            modes.append(mode)
-        return np.column_stack(modes)
-
-    def _moment_rows(self, points: np.ndarray, torque_rows: np.ndarray):
-        """Rows of D picking the internal moments from (grasp point, O axes) wrenches."""
-        m, d = self.m, self.dim
-        if self.planar or m >= 3:
-            rows = np.zeros((len(torque_rows) * m, d * m))
-            labels = []
-            axes = ["z"] if self.planar else ["x", "y", "z"]
-            for i in range(m):
-                for a, col in enumerate(torque_rows):
-                    rows[i * len(torque_rows) + a, i * d + col] = 1.0
-                    labels.append(f"grasp {i} moment {axes[a]} (O axes)")
-            return rows, labels
-        # m = 2, 6-D: moments across the member at each grasp, and the twist.
-        e = points[1] - points[0]
-        e = e / np.linalg.norm(e)
-        R = pin.Quaternion.FromTwoVectors(np.array([1.0, 0.0, 0.0]), e).matrix()
-        self._member_frame = R
-        u, v = R[:, 1], R[:, 2]
-        rows = np.zeros((5, 12))
-        rows[0, 3:6], rows[1, 3:6] = u, v
-        rows[2, 9:12], rows[3, 9:12] = u, v
-        rows[4, 3:6], rows[4, 9:12] = -0.5 * e, 0.5 * e
-        labels = ["grasp 0 moment across member (u)", "grasp 0 moment across member (v)",
-                  "grasp 1 moment across member (u)", "grasp 1 moment across member (v)",
-                  "twist about member (grasp 1 minus grasp 0, halved)"]
-        return rows, labels
-
-
 def check_squeeze(squeeze_N, n_members: int, field: str = "control.squeeze_N") -> np.ndarray:
     """A squeeze set-point as one tension per member, shape (n_members,) [N].
 
@@ -582,29 +423,9 @@ def check_squeeze(squeeze_N, n_members: int, field: str = "control.squeeze_N") -
     return arr
 
 
-def internal_force_summary(linkage: VirtualLinkage, wrenches: np.ndarray) -> dict:
-    """The extremes a summary reports, over members (or grasps) and time.
-
-    Args:
-        linkage: The team's linkage.
-        wrenches: Arm wrenches over time, shape (N, m, dim) (a log's ``wrenches``).
-
-    Returns:
-        ``{"method": "virtual-linkage", "max_tension_N", "max_compression_N"
-        (as a positive number), "max_internal_moment_Nm" (largest per-grasp
-        moment vector's norm)}``, plus ``"max_normal_force_N"`` for coplanar
-        6-D teams. Zero where the team has no members.
-    """
-    lf = linkage.decompose(wrenches)
-    t = lf.tensions
-    moments = np.linalg.norm(linkage.grasp_moments(lf.moments), axis=-1)
-    out = {"method": "virtual-linkage",
-           "max_tension_N": float(max(0.0, t.max())) if t.size else 0.0,
-           "max_compression_N": float(max(0.0, -t.min())) if t.size else 0.0,
-           "max_internal_moment_Nm": float(moments.max()) if moments.size else 0.0}
-    if linkage.n_normal:
-        out["max_normal_force_N"] = float(np.abs(lf.normal).max()) if lf.normal.size else 0.0
-    return out
+def _reduce(rows: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """The task rows and columns of a 6x6 action matrix."""
+    return matrix[np.ix_(rows, rows)]
 
 
 def _block_diag(blocks: Sequence[np.ndarray]) -> np.ndarray:
