@@ -30,12 +30,28 @@ def _suggest(name: str, available: Sequence[str]) -> str:
 
 
 class FrameNotFound(MasterHelperError):
-    """A frame name that the arm's model does not have."""
+    """A frame name that the arm's model does not have.
 
-    def __init__(self, name: str, available: Sequence[str], arm: str = ""):
+    Attributes:
+        name: The name asked for.
+        available: Every frame of the model.
+        arm: The arm's name ("" if none).
+        ends: Frames at the ends of the arm's chain (where a tool sits), listed first.
+    """
+
+    def __init__(self, name: str, available: Sequence[str], arm: str = "",
+                 ends: Sequence[str] = ()):
         self.name, self.available, self.arm = name, list(available), arm
+        self.ends = list(ends)
         where = f" in arm {arm!r}" if arm else ""
-        super().__init__(f"frame {name!r} not found{where}{_suggest(name, self.available)}")
+        matches = close_matches(name, self.available)
+        text = ("; did you mean " + " or ".join(repr(m) for m in matches) + "?") if matches else ""
+        if self.ends:
+            text += "; frames at the end of the arm's chain: " + ", ".join(
+                repr(e) for e in self.ends)
+        elif not matches:
+            text = _suggest(name, self.available)
+        super().__init__(f"frame {name!r} not found{where}{text}")
 
 
 class RobotNotFound(MasterHelperError):
@@ -74,6 +90,25 @@ class ShapeError(InvalidValue):
     def __init__(self, field: str, expected: object, actual: object):
         self.expected, self.actual = expected, actual
         super().__init__(field, actual, f"expected shape {expected}, got {actual}")
+
+
+class JointCountError(ShapeError):
+    """A per-joint list (an ``ik_seed``, a limit) of the wrong length.
+
+    Attributes:
+        joints: The joint name of each expected entry.
+        locked: Locked joints (not counted).
+    """
+
+    def __init__(self, field: str, joints: tuple[Sequence[str], Sequence[str]], actual: int):
+        names, locked = joints
+        self.joints, self.locked = list(names), list(locked)
+        self.expected, self.actual = (len(self.joints),), (actual,)
+        which = ", ".join(self.joints)
+        if self.locked:
+            which += "; locked, not counted: " + ", ".join(self.locked)
+        InvalidValue.__init__(self, field, actual, f"expected {len(self.joints)} values, one "
+                              f"per joint ({which}), got {actual}")
 
 
 class DegenerateLinkage(InvalidValue):

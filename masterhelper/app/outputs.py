@@ -107,6 +107,23 @@ def check_writable(dest: str | os.PathLike, *, create: bool = False,
     return parent
 
 
+def check_fresh(dest: str | os.PathLike, overwrite: bool) -> None:
+    """Refuse to replace results: ``dest`` must not be a folder holding files,
+    unless ``overwrite``.
+
+    Raises:
+        OutputError: ``dest`` holds files and ``overwrite`` is False.
+    """
+    dest = Path(dest)
+    if overwrite or not dest.is_dir():
+        return
+    held = sorted(p.name for p in dest.iterdir() if not p.name.startswith("."))
+    if held:
+        shown = ", ".join(held[:4]) + (", ..." if len(held) > 4 else "")
+        raise OutputError(str(dest), f"already holds results ({shown}); give --overwrite to "
+                          "replace them, or another --out")
+
+
 @contextlib.contextmanager
 def staged_dir(dest: str | os.PathLike) -> Iterator[Path]:
     """A temporary folder that replaces ``dest`` when the block ends normally.

@@ -19,13 +19,24 @@ import numpy as np
 from ..control.allocator import make_controller
 from ..control.robust import AdaptivePayload, SlidingFeedback
 from ..control.state import ReferenceSample, TeamState
+from ..model.limits import LimitCrossing, first_crossing, motion_limits
 from ..motion.planning import Reference, plan
 from ..sim.closed_chain import ClosedChain
 from ..sim.log import Log
 from ..sim.plants import make_plant, make_sensor
 from ..sim.simulator import Simulator
-from .outputs import check_writable, save_log, staged_dir, summarize, write_bytes, write_json
+from .outputs import (
+    check_fresh,
+    check_writable,
+    save_log,
+    staged_dir,
+    summarize,
+    write_bytes,
+    write_json,
+)
+from .provenance import provenance
 from .scenario import Scenario
+from .verdict import Verdict, add_verdict
 
 VERIFY_TOLERANCE = 1e-8
 
@@ -89,6 +100,15 @@ def reference_for(scenario: Scenario, times: np.ndarray | None = None) -> Refere
     if times is None:
         times = scenario.sample_times()
     return plan(scenario.team, scenario.trajectory, times)
+
+
+def reference_crossings(scenario: Scenario, ref: Reference) -> list[LimitCrossing]:
+    """The planned reference's joint velocity and position limit crossings, arm by arm
+    (one per arm, joint and kind, at its worst instant)."""
+    out = []
+    for i, arm in enumerate(scenario.team.arms):
+        out += motion_limits(arm, ref.times, ref.q[i], ref.v[i])[1]
+    return out
 
 
 def verify(scenario: Scenario, allocator: str | None = None, states: int = 50,
@@ -165,6 +185,8 @@ class RunResult:
     summary: dict
     log: Log
     files: list[Path]
+    verdict: Verdict | None = None
+    reference_crossings: list[LimitCrossing] | None = None
 
 
 class _Interrupt:
@@ -201,12 +223,20 @@ class _Interrupt:
 
 def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | None = None,
         *, progress: Callable[[int, int], None] | None = None, plots: bool | None = None,
-        replay: bool | None = None) -> RunResult:
+        replay: bool | None = None, overwrite: bool = True, command: str | None = None,
+        warn: Callable[[str], None] | None = None) -> RunResult:
     """Simulate the scenario and write its outputs into ``out_dir``.
 
     The folder appears whole when the run ends: summary.json, log.npz, the
     plots and replay.html. A run stopped by Ctrl-C, SIGTERM or divergence still
     writes the log up to that point and a summary with ``"complete": false``.
+
+    The planned reference is checked against the joint velocity and position
+    limits first (each crossing passed to ``warn``, and listed in the summary's
+    ``limits.reference``); with ``limits.on_violation = "stop"`` the run ends
+    at the first control instant the plant is beyond a limit. The summary
+    holds the verdict (``followed``, :mod:`masterhelper.app.verdict`) and the
+    provenance (:mod:`masterhelper.app.provenance`).
 
     Args:
         scenario: The scenario.
@@ -214,23 +244,36 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
         allocator: Override the scenario's allocator.
         progress: Progress callback ``(k, N)``.
         plots, replay: Override the scenario's output switches.
+        overwrite: Replace a folder that holds results (else :class:`OutputError`).
+        command: The command line to record; this process's if None.
+        warn: Called with each line of warning before the simulation starts.
     """
     allocator = allocator or scenario.allocator
     if out_dir is None:
         out_dir = scenario.output_dir or Path("runs") / scenario.name
     out_dir = Path(out_dir)
     check_writable(out_dir)  # fail before minutes of simulation
+    check_fresh(out_dir, overwrite)
     order_search = None
     if scenario.order_auto:  # control.order = "auto": the best master-helper order
         from .capacity import resolve_order
 
         scenario, order_search = resolve_order(scenario)
     ref = reference_for(scenario)
+    planned = reference_crossings(scenario, ref)
+    if warn is not None:
+        for c in planned:
+            warn(f"the planned reference crosses a joint limit: {c.describe()}")
     sim = simulator_for(scenario, allocator)
+    watch = _LimitWatch(scenario, ref, sim) if scenario.on_violation == "stop" else None
     start = time.perf_counter()
     with _Interrupt() as stop:
-        log = sim.run(ref, progress=progress, should_stop=lambda: stop.flag)
+        log = sim.run(ref, progress=progress,
+                      should_stop=lambda: stop.flag or (watch is not None and watch()))
     wall = time.perf_counter() - start
+    if watch is not None and watch.crossing is not None:
+        c = watch.crossing
+        log.stop_reason = f"t = {c.t:.4g} s: {c.describe()} (limits.on_violation = \"stop\")"
     summary = summarize(scenario=scenario.name, allocator=allocator, team=scenario.team,
                         log=log, control_dt=scenario.control_dt, sim_dt=scenario.sim_dt,
                         wall_time_s=wall, squeeze_N=scenario.squeeze_N)
@@ -239,6 +282,12 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     summary.update(model_summary(scenario, allocator, sim))
     if order_search is not None:
         summary["order"] = order_search.as_json()
+    verdict = add_verdict(summary, scenario.team, log, tolerance_m=scenario.tolerance_m,
+                          unmet_tolerance_Nm=scenario.unmet_tolerance_Nm,
+                          on_violation=scenario.on_violation, reference_crossings=planned,
+                          stop_crossing=None if watch is None else watch.crossing)
+    summary["payload_mass_kg"] = float(scenario.team.payload.mass)
+    summary["provenance"] = provenance(scenario, command)
     files = []
     with staged_dir(out_dir) as tmp:
         files.append(write_json(tmp / "summary.json", summary))
@@ -264,4 +313,22 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                                            scenario.team.payload.shape, log.t, log.q,
                                            log.object_poses, title=scenario.name))
     files = [out_dir / f.name for f in files]
-    return RunResult(out_dir, summary, log, files)
+    return RunResult(out_dir, summary, log, files, verdict, planned)
+
+
+class _LimitWatch:
+    """``limits.on_violation = "stop"``: polled after every control step (the
+    simulator's ``should_stop``), True once the plant's state is beyond a joint
+    velocity or position limit; :attr:`crossing` says where."""
+
+    def __init__(self, scenario: Scenario, ref: Reference, sim: Simulator):
+        self.arms, self.times, self.plant = scenario.team.arms, ref.times, sim.plant
+        self.steps = 0
+        self.crossing: LimitCrossing | None = None
+
+    def __call__(self) -> bool:
+        self.steps += 1  # polled once per step: the state is that of sample ``steps``
+        qs, vs = self.plant.measure()
+        t = float(self.times[min(self.steps, len(self.times) - 1)])
+        self.crossing = first_crossing(self.arms, t, qs, vs)
+        return self.crossing is not None

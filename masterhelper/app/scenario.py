@@ -5,7 +5,7 @@ Everything is checked before anything runs. A bad file raises one
 their types, units and defaults are declared once in :data:`SCHEMA`, which the
 README documents key by key.
 
-Length: about 620 lines, over the house's 400: one builder whose checks
+Length: about 700 lines, over the house's 400: one builder whose checks
 follow the schema section by section (arms, ring, payload, trajectory,
 control, plant); split, each part would need the others' key naming.
 """
@@ -48,6 +48,8 @@ from .schema import SCHEMA, Key
 
 #: ``control.robust`` values.
 ROBUST_VARIANTS = ("none", "sliding", "adaptive")
+#: ``limits.on_violation`` values.
+ON_VIOLATION = ("report", "stop")
 
 
 @dataclass
@@ -76,7 +78,11 @@ class Scenario:
         order_auto: ``control.order = "auto"``: the team is in file order here; the
             runner reorders it (``capacity.resolve_order``) before it runs.
         squeeze_N: ``control.squeeze_N`` as one tension per linkage member [N], or None.
-        raw: The parsed TOML.
+        on_violation: ``limits.on_violation``: "report" or "stop".
+        tolerance_m: ``tracking.tolerance_m``, the object error a followed run stays within [m].
+        unmet_tolerance_Nm: ``tracking.unmet_tolerance_Nm`` [N m].
+        overrides: The ``--set`` overrides applied to the file (dotted key -> value).
+        raw: The parsed TOML (overrides applied).
     """
 
     path: Path
@@ -101,6 +107,10 @@ class Scenario:
     robust_options: dict = field(default_factory=dict)
     order_auto: bool = False
     squeeze_N: list[float] | None = None
+    on_violation: str = "report"
+    tolerance_m: float = 0.01
+    unmet_tolerance_Nm: float = 1e-6
+    overrides: dict = field(default_factory=dict)
     raw: dict = field(repr=False, default_factory=dict)
 
     def allocator_options(self, allocator: str) -> dict:
@@ -150,6 +160,8 @@ def load(path: str | os.PathLike, overrides: dict[str, object] | None = None) ->
         data = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(str(path), "", f"cannot read: {exc.strerror}") from None
+    if path.suffix == ".json":  # a run's summary.json: the scenario it ran, resolved
+        return load_resolved(_resolved_of(path, data), overrides, origin=path)
     try:
         raw = tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError as exc:
@@ -161,7 +173,44 @@ def load(path: str | os.PathLike, overrides: dict[str, object] | None = None) ->
                             f"{_quote_line(data, str(exc))}") from None
     for dotted, value in (overrides or {}).items():
         _set_dotted(raw, dotted, value, path)
-    return _Builder(path, raw).build()
+    sc = _Builder(path, raw).build()
+    sc.overrides = dict(overrides or {})
+    return sc
+
+
+def load_resolved(resolved: dict, overrides: dict[str, object] | None = None, *,
+                  origin: str | os.PathLike = "<resolved scenario>") -> Scenario:
+    """A scenario from its resolved form (``summary.json`` ``provenance.scenario``).
+
+    Args:
+        resolved: Every key's value, as :func:`masterhelper.app.provenance.resolved_scenario`
+            gives it (robot paths absolute).
+        overrides: More dotted keys to set.
+        origin: Where it came from, for messages.
+    """
+    import copy
+
+    path = Path(origin)
+    raw = copy.deepcopy(resolved)
+    if not isinstance(raw, dict):
+        raise ScenarioError(str(path), "", f"a resolved scenario is a table, got {_tname(raw)}")
+    for dotted, value in (overrides or {}).items():
+        _set_dotted(raw, dotted, value, path)
+    sc = _Builder(path, raw).build()
+    sc.overrides = dict(overrides or {})
+    return sc
+
+
+def _resolved_of(path: Path, data: bytes) -> dict:
+    import json
+
+    try:
+        summary = json.loads(data.decode("utf-8"))
+        resolved = summary["provenance"]["scenario"]
+    except (ValueError, KeyError, TypeError):
+        raise ScenarioError(str(path), "provenance.scenario", "not a summary.json holding its "
+                            "resolved scenario (written by `masterhelper run`)") from None
+    return resolved
 
 
 def _quote_line(data: bytes, message: str) -> str:
@@ -309,6 +358,13 @@ class _Builder:
         control = self.section(top["control"], SCHEMA["control"], "control")
         sim = self.section(top["simulation"], SCHEMA["simulation"], "simulation")
         out = self.section(top["output"], SCHEMA["output"], "output")
+        limits = self.section(top["limits"], SCHEMA["limits"], "limits")
+        if limits["on_violation"] not in ON_VIOLATION:
+            hint = close_matches(limits["on_violation"], ON_VIOLATION)
+            sug = f"; did you mean {hint[0]!r}?" if hint else ""
+            self.fail("limits.on_violation", f"expected one of {ON_VIOLATION}, got "
+                      f"{limits['on_violation']!r}{sug}")
+        tracking = self.section(top["tracking"], SCHEMA["tracking"], "tracking")
         payload = self.payload(self.section(top["payload"], SCHEMA["payload"], "payload"))
         trajectory = self.trajectory(self.section(top["trajectory"], SCHEMA["trajectory"],
                                                   "trajectory"))
@@ -379,7 +435,8 @@ class _Builder:
             max_residual=sim["max_residual"], output_dir=out["dir"], plots=out["plots"],
             replay=out["replay"], options=options, plant=plant, robust=robust,
             robust_options=robust_options, order_auto=order_auto, squeeze_N=squeeze,
-            raw=self.raw)
+            on_violation=limits["on_violation"], tolerance_m=tracking["tolerance_m"],
+            unmet_tolerance_Nm=tracking["unmet_tolerance_Nm"], raw=self.raw)
 
     def squeeze(self, value, team: Team) -> list[float] | None:
         """``control.squeeze_N``, one tension per member of the team's virtual linkage."""
@@ -508,22 +565,18 @@ class _Builder:
                 "name": f"arm{i + 1}", "robot": ring["robot"], "tool_frame": ring["tool_frame"],
                 "base": base, "grasp": grasp, "torque_limit": limit,
                 "limit_coordinates": "joint", "kp": ring["kp"], "kd": ring["kd"],
-                "ik_seed": ring["ik_seed"], "locked_joints": ring["locked_joints"]}))
+                "ik_seed": ring["ik_seed"], "locked_joints": ring["locked_joints"],
+                "velocity_limit": ring["velocity_limit"],
+                "position_limit": ring["position_limit"]}))
         return specs
 
     def arm(self, spec: dict, key: str, world: dict) -> Arm:
         robot = spec["robot"]
         looks_like_path = robot.endswith(".urdf") or "/" in robot or os.sep in robot
         source = str((self.path.parent / robot).resolve()) if looks_like_path else robot
-        limit = spec["torque_limit"]
-        if not (isinstance(limit, str) or isinstance(limit, list)):
-            self.fail(_join(key, "torque_limit"),
-                      f"expected a list of numbers, \"urdf\" or \"none\", got {limit!r}")
-        if isinstance(limit, list):
-            limit = self.numbers(limit, _join(key, "torque_limit"))
-        elif limit not in ("urdf", "none"):
-            self.fail(_join(key, "torque_limit"),
-                      f"expected a list of numbers, \"urdf\" or \"none\", got {limit!r}")
+        limit = self.limit(spec["torque_limit"], _join(key, "torque_limit"))
+        velocity = self.limit(spec["velocity_limit"], _join(key, "velocity_limit"))
+        position = self.limit(spec["position_limit"], _join(key, "position_limit"), pairs=True)
         coords = spec["limit_coordinates"]
         if coords not in LIMIT_COORDINATES:
             self.fail(_join(key, "limit_coordinates"),
@@ -537,7 +590,8 @@ class _Builder:
                       f"expected a list of joint names or a table name = value, got {locked!r}")
         kwargs = dict(name=spec["name"], tool_frame=spec["tool_frame"], base_placement=spec["base"],
                       torque_limit=limit, limit_coordinates=coords, planar=world["planar"],
-                      gravity=world["gravity"], ik_seed=spec["ik_seed"], locked_joints=locked)
+                      gravity=world["gravity"], ik_seed=spec["ik_seed"], locked_joints=locked,
+                      velocity_limit=velocity, position_limit=position)
         for gain in ("kp", "kd"):
             if spec[gain] < 0:
                 self.fail(_join(key, gain), f"gains must be >= 0, got {spec[gain]!r}")
@@ -552,6 +606,23 @@ class _Builder:
         if isinstance(error, ShapeError) and name in spec:
             reason += f": {spec[name]!r}"
         self.fail(k, reason)
+
+    def limit(self, value, key: str, pairs: bool = False):
+        """A per-joint limit's value: "urdf", "none" or a list of numbers (``pairs``: each
+        entry a number or a [lower, upper] pair); the lengths are the Arm's to check."""
+        words = "a list of [lower, upper] pairs or numbers" if pairs else "a list of numbers"
+        if isinstance(value, str):
+            if value not in ("urdf", "none"):
+                hint = close_matches(value, ("urdf", "none"))
+                sug = f"; did you mean {hint[0]!r}?" if hint else ""
+                self.fail(key, f"expected {words}, \"urdf\" or \"none\", got {value!r}{sug}")
+            return value
+        if not isinstance(value, list):
+            self.fail(key, f"expected {words}, \"urdf\" or \"none\", got {value!r}")
+        if pairs:
+            return [self.numbers(x, f"{key}[{i}]") if isinstance(x, list)
+                    else self.number(x, f"{key}[{i}]") for i, x in enumerate(value)]
+        return self.numbers(value, key)
 
     def payload(self, spec: dict) -> Payload:
         shape = spec["shape"]

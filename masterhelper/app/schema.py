@@ -45,6 +45,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "plant": Key("table", {}, "the simulated world where it differs from the controller's "
                      "model (defaults: the model itself)"),
         "output": Key("table", {}, "what `run` writes and where"),
+        "limits": Key("table", {}, "what a run does when the plant crosses a joint velocity "
+                      "or position limit"),
+        "tracking": Key("table", {}, "when a run counts as followed (summary.json `followed`)"),
     },
     "world": {
         "gravity": Key("vec3", [0.0, 0.0, -9.81], "gravity acceleration in the world [m/s^2]"),
@@ -64,9 +67,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  "arms: limits on absolute link-angle generalized forces)"),
         "kp": Key("float", 100.0, "position gain [1/s^2]"),
         "kd": Key("float", 20.0, "velocity gain [1/s]"),
-        "ik_seed": Key("floats", None, "configuration IK starts from (picks the branch) [rad]"),
+        "ik_seed": Key("floats", None, "configuration IK starts from (picks the branch) [rad]; "
+                       "if absent the planner tries several starts and reports its choice"),
         "locked_joints": Key("any", None, "joints to lock, e.g. a gripper's fingers: a list of "
                              "names (locked at 0) or a table name = value"),
+        "velocity_limit": Key("any", "urdf", "per-joint |q̇| limits [rad/s]: a list (one per "
+                              "joint), \"urdf\" (the URDF's velocity limits) or \"none\""),
+        "position_limit": Key("any", "urdf", "per-joint position limits [rad]: a list of "
+                              "[lower, upper] pairs or numbers x (|q| <= x), one per joint, "
+                              "\"urdf\" (the URDF's) or \"none\""),
     },
     "ring": {
         "m": Key("int", 6, "number of arms", positive=True),
@@ -85,6 +94,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "kd": Key("float", 20.0, "velocity gain [1/s]"),
         "ik_seed": Key("floats", None, "configuration IK starts from, for every arm [rad]"),
         "locked_joints": Key("any", None, "as in [[arms]], for every arm"),
+        "velocity_limit": Key("any", "urdf", "as in [[arms]], for every arm"),
+        "position_limit": Key("any", "urdf", "as in [[arms]], for every arm"),
     },
     "payload": {
         "mass": Key("float", None, "mass [kg]", required=True, positive=True),
@@ -170,6 +181,21 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "integrator": Key("str", "implicitfast", "\"Euler\", \"RK4\", \"implicit\" or "
                           "\"implicitfast\"; the timestep is simulation.dt"),
         "contacts": Key("bool", False, "let the team's bodies and the payload collide"),
+    },
+    "limits": {
+        "on_violation": Key("str", "report", "when the plant crosses a joint velocity or "
+                            "position limit: \"report\" (the run goes on; the verdict says "
+                            "not followed) or \"stop\" (the run ends there, as a real drive "
+                            "would fault, with a stop_reason naming arm, joint, time, value "
+                            "and limit)"),
+    },
+    "tracking": {
+        "tolerance_m": Key("float", 0.01, "object position error [m] beyond which a run is "
+                           "not followed (default 1 cm: simulation.max_residual's default, the "
+                           "gap at which a grasp counts as lost)", positive=True),
+        "unmet_tolerance_Nm": Key("float", 1e-6, "unmet torque [N m] (limit coordinates, "
+                                  "per joint) beyond which a run is not followed (capacity's "
+                                  "criterion)", positive=True),
     },
     "output": {
         "dir": Key("str", None, "output folder (relative to the working directory); "

@@ -19,7 +19,15 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..errors import FrameNotFound, InvalidValue, RobotNotFound, ShapeError, URDFError
+from ..errors import (
+    FrameNotFound,
+    InvalidValue,
+    JointCountError,
+    RobotNotFound,
+    ShapeError,
+    URDFError,
+)
+from .limits import check_position_limit, check_velocity_limit
 
 #: Rows of a spatial vector ``[linear; angular]`` that a planar arm (x-y plane,
 #: rotation about z) uses: vx, vy, wz.
@@ -59,6 +67,11 @@ class Arm:
             (after locking); the model's neutral configuration if None.
         locked_joints: Joints to lock (e.g. a gripper's fingers), by name, or a
             mapping name -> value [rad or m]; locked at 0 (or the given value).
+        velocity_limit: Per-joint ``|v_j| <= limit_j`` [rad/s or m/s], shape (nv,),
+            ``inf`` for an unlimited joint; ``"urdf"`` (the model's velocity limits,
+            zeros there mean unlimited), ``"none"`` or None: unlimited.
+        position_limit: Per joint ``[lower, upper]`` [rad or m], or one number x
+            for ``|q_j| <= x``; ``"urdf"`` (the model's), ``"none"`` or None.
     """
 
     def __init__(
@@ -76,6 +89,8 @@ class Arm:
         source: str = "",
         ik_seed: Sequence[float] | np.ndarray | None = None,
         locked_joints: Sequence[str] | dict[str, float] = (),
+        velocity_limit: Sequence[float] | np.ndarray | str | None = "urdf",
+        position_limit: Sequence | np.ndarray | str | None = "urdf",
     ):
         self.name = name
         self.source = source
@@ -96,7 +111,7 @@ class Arm:
 
         if not self.model.existFrame(tool_frame):
             names = [f.name for f in self.model.frames]
-            raise FrameNotFound(tool_frame, names, arm=name)
+            raise FrameNotFound(tool_frame, names, arm=name, ends=self.chain_end_frames())
         self.tool_frame = tool_frame
         self.tool_frame_id = self.model.getFrameId(tool_frame)
         self.tool_joint_id = self.model.frames[self.tool_frame_id].parentJoint
@@ -105,16 +120,60 @@ class Arm:
         self.task_rows = PLANAR_ROWS if self.planar else SPATIAL_ROWS
         self.nq, self.nv = self.model.nq, self.model.nv
 
+        #: Names of the velocity coordinates (one per nv), e.g. ``panda_joint4``.
+        self.joint_names = _coordinate_names(self.model, "nvs")
         self.torque_limit = self._check_limit(torque_limit)
+        #: ``|v_j| <= velocity_limit[j]`` [rad/s or m/s], shape (nv,) (inf: unlimited),
+        #: or None without any velocity limit.
+        self.velocity_limit = check_velocity_limit(
+            f"arm {name!r}.velocity_limit", velocity_limit, self.model, self.joint_hint("nvs"))
+        #: ``(lower, upper)`` per configuration coordinate, shape (nq,) each [rad or m]
+        #: (+-inf: unlimited), or None without any position limit.
+        self.position_limit = check_position_limit(
+            f"arm {name!r}.position_limit", position_limit, self.model, self.joint_hint("nvs"))
         self.limit_coordinates = limit_coordinates
         self.limit_map = self._limit_map(limit_coordinates)
         # tau_joint = limit_map_inv @ tau_limited: maps a deficit back to joints.
         self.limit_map_inv = np.linalg.inv(self.limit_map)
 
+        #: Whether ``ik_seed`` was given (else the planner tries several starts).
+        self.ik_seed_given = ik_seed is not None
         if ik_seed is None:
             self.ik_seed = pin.neutral(self.model)
         else:
-            self.ik_seed = _vector(f"arm {name!r}.ik_seed", ik_seed, self.nq)
+            arr = np.asarray(ik_seed, dtype=float).reshape(-1)
+            if arr.size != self.nq:
+                raise JointCountError(f"arm {name!r}.ik_seed", self.joint_hint("nqs"), arr.size)
+            self.ik_seed = _vector(f"arm {name!r}.ik_seed", arr, self.nq)
+
+    # ---------------------------------------------------------------- names
+    def joint_hint(self, per: str = "nvs") -> tuple[list[str], list[str]]:
+        """``(names, locked)``: the joint name of each coordinate (``per`` = "nvs" for
+        velocities/torques, "nqs" for configurations) and the locked joints' names."""
+        return _coordinate_names(self.model, per), list(self.locked_joints)
+
+    def chain_end_frames(self) -> list[str]:
+        """Frames at the ends of the arm's chain (bodies and operational frames on
+        joints with no child joint, not hanging from a locked joint), deepest first:
+        a Panda's ``panda_hand_tcp, panda_hand, panda_link8, panda_link7``."""
+        model = self.model
+        has_child = {model.parents[j] for j in range(1, model.njoints)}
+        leaves = {j for j in range(1, model.njoints) if j not in has_child}
+        locked = set(self.locked_joints)
+        found = []
+        for fid, frame in enumerate(model.frames):
+            if frame.parentJoint not in leaves or frame.type not in (pin.FrameType.BODY,
+                                                                      pin.FrameType.OP_FRAME):
+                continue
+            depth, cur, seen, under_locked = 0, fid, set(), False
+            while cur not in seen and cur != 0:
+                seen.add(cur)
+                under_locked |= model.frames[cur].name in locked
+                cur = model.frames[cur].parentFrame
+                depth += 1
+            if not under_locked:
+                found.append((-depth, fid, frame.name))
+        return [name for _, _, name in sorted(found)]
 
     # ------------------------------------------------------------------ loaders
     @classmethod
@@ -304,7 +363,7 @@ class Arm:
             return np.where(effort > 0, effort, np.inf)
         arr = np.asarray(limit, dtype=float).reshape(-1)
         if arr.size != self.model.nv:
-            raise ShapeError(field, (self.model.nv,), (arr.size,))
+            raise JointCountError(field, self.joint_hint("nvs"), arr.size)
         if np.any(np.isnan(arr)):
             raise InvalidValue(field, arr.tolist(), "NaN limit; use inf for an unlimited joint")
         if np.any(arr <= 0):
@@ -343,6 +402,15 @@ def prefixed(model: pin.Model, prefix: str) -> pin.Model:
         if f.name != "universe":
             f.name = prefix + f.name
     return out
+
+
+def _coordinate_names(model: pin.Model, per: str) -> list[str]:
+    """The joint name of each coordinate: ``per`` = "nvs" (velocity) or "nqs" (configuration)."""
+    counts = getattr(model, per)
+    names = []
+    for jid in range(1, model.njoints):
+        names += [model.names[jid]] * counts[jid]
+    return names
 
 
 def _vector(field: str, value, size: int) -> np.ndarray:

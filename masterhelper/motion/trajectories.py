@@ -3,6 +3,12 @@
 A trajectory gives, at time t, the world placement of O, its twist and its
 spatial acceleration, both in O (LOCAL), ``[linear; angular]``.
 
+Every trajectory is also a path and a timing (:mod:`masterhelper.motion.timing`):
+``path(s)`` gives the placement at the path parameter s ∈ [0, 1] and its first
+two derivatives in s, ``timing.at(t)`` gives ``(s, ṡ, s̈)``, and the sample at t
+is their composition (twist ``= d1 ṡ``, acceleration ``= d2 ṡ² + d1 s̈``). A
+retimed motion keeps ``path`` and replaces ``timing``.
+
 Trajectory types are registered by name (:func:`register_trajectory`); the
 scenario schema, its documentation and the loader read :data:`TRAJECTORIES`,
 so a new type is one class with ``type_name``, ``KEYS`` and ``from_spec``
@@ -20,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidValue
+from .timing import LinearTiming, MinimumJerkTiming, Timing
 
 #: Trajectory classes by their scenario ``trajectory.type``.
 TRAJECTORIES: dict[str, type[Trajectory]] = {}
@@ -35,9 +42,11 @@ class Trajectory(ABC):
     """Desired motion of the object frame O in the world.
 
     Subclasses registered with :func:`register_trajectory` declare their
-    scenario keys in ``KEYS`` (name -> (schema kind, doc); all required) and
+    scenario keys in ``KEYS`` (name -> (schema kind, default, doc)) and
     build themselves from the validated values in :meth:`from_spec`. A key
-    whose default is None is required for that type.
+    whose default is None is required for that type. They implement
+    :meth:`path` and set :attr:`timing`; :meth:`sample` composes the two
+    (a subclass may override it with a closed form that agrees).
     """
 
     #: The scenario's ``trajectory.type`` of this class.
@@ -52,15 +61,33 @@ class Trajectory(ABC):
 
     #: Duration of the motion [s]; the trajectory holds its end pose afterwards.
     duration: float
+    #: The path parameter as a function of time (``timing.duration == duration``).
+    timing: Timing
 
     @abstractmethod
+    def path(self, s: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+        """Placement at the path parameter s and its derivatives in s.
+
+        Args:
+            s: Path parameter, in [0, 1] (clamped).
+
+        Returns:
+            ``(world_M_object, d1, d2)``: a pin.SE3, the body twist per unit s
+            ``d1`` (O frame, LOCAL, ``[linear; angular]``, shape (6,) [m; rad]) and
+            its derivative in s ``d2`` (shape (6,)), so that a timing s(t) gives
+            twist ``d1 ṡ`` and acceleration ``d2 ṡ² + d1 s̈``.
+        """
+
     def sample(self, t: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
-        """Pose, twist and acceleration at time t.
+        """Pose, twist and acceleration at time t: :meth:`path` composed with :attr:`timing`.
 
         Returns:
             ``(world_M_object, twist, acceleration)``: a pin.SE3, and two arrays of
             shape (6,) in O (LOCAL), ``[linear; angular]`` [m/s, rad/s; m/s^2, rad/s^2].
         """
+        s, ds, dds = self.timing.at(t)
+        pose, d1, d2 = self.path(s)
+        return pose, d1 * ds, d2 * (ds * ds) + d1 * dds
 
 
 @register_trajectory
@@ -97,8 +124,22 @@ class Sinusoid(Trajectory):
         self.omega, self.t0, self.duration = float(omega), float(t0), float(duration)
         if not self.duration > 0:
             raise InvalidValue("trajectory.duration", duration, "duration must be > 0 s")
+        self.timing = LinearTiming(self.duration)
+
+    def path(self, s: float):
+        """``s = t / duration``: the sinusoid over its duration (see :meth:`Trajectory.path`)."""
+        T = self.duration
+        phase = self.omega * (min(max(s, 0.0), 1.0) * T - self.t0)
+        R = self.center.rotation
+        p = self.center.translation + self.amplitude * math.sin(phase)
+        d1 = np.concatenate([R.T @ (self.amplitude * self.omega * T * math.cos(phase)),
+                             np.zeros(3)])
+        d2 = np.concatenate([R.T @ (-self.amplitude * (self.omega * T) ** 2 * math.sin(phase)),
+                             np.zeros(3)])
+        return pin.SE3(R, p), d1, d2
 
     def sample(self, t: float):
+        # Its own closed form (the composition of path and timing up to round-off).
         s = min(max(t, 0.0), self.duration)
         phase = self.omega * (s - self.t0)
         R = self.center.rotation
@@ -141,8 +182,15 @@ class MinimumJerk(Trajectory):
         if not self.duration > 0:
             raise InvalidValue("trajectory.duration", duration, "duration must be > 0 s")
         self.xi = pin.log6(self.start.actInv(self.goal)).vector
+        self.timing = MinimumJerkTiming(self.duration)
+
+    def path(self, s: float):
+        """The geodesic ``start · exp6(s xi)``; d1 = xi, d2 = 0 (see :meth:`Trajectory.path`)."""
+        s = min(max(s, 0.0), 1.0)
+        return self.start * pin.exp6(pin.Motion(s * self.xi)), self.xi.copy(), np.zeros(6)
 
     def sample(self, t: float):
+        # Its own closed form (the composition of path and timing up to round-off).
         T = self.duration
         tau = min(max(t / T, 0.0), 1.0)
         s = tau**3 * (10 - 15 * tau + 6 * tau**2)

@@ -74,6 +74,9 @@ class Log:
     squeeze: np.ndarray | None = None
     #: Member names, e.g. ``"master-helper"``, in the columns' order.
     members: list = field(default_factory=list)
+    #: Per arm, the joint torques no arm supplied (:attr:`Step.unmet`), shape (N, nv_i)
+    #: [N m] (joint coordinates); ``unmet`` is their norm per step.
+    unmet_by_arm: list = field(default_factory=list)
 
 
 class Recorder:
@@ -101,6 +104,7 @@ class Recorder:
         self.res_p, self.res_r = z(N), z(N)
         self.wrenches = z((N, m, team.dim))
         self.fi, self.ti, self.unmet = z(N), z(N), z(N)
+        self.unmet_arm = [z((N, n)) for n in nv]
         self.poses = z((N, 4, 4))
         self.linkage = team_linkage(team)
         n_members = self.linkage.n_members if self.linkage is not None else 0
@@ -124,6 +128,8 @@ class Recorder:
         self.wrenches[k] = wrenches
         self.fi[k], self.ti[k] = fi, ti
         self.unmet[k] = step.unmet_norm
+        for i, u in enumerate(step.unmet):
+            self.unmet_arm[i][k] = u
         self.poses[k] = pose.homogeneous
         if step.squeeze is not None:
             self.squeeze[k] = step.squeeze
@@ -141,7 +147,8 @@ class Recorder:
                    force_imbalance=self.fi[:n], torque_imbalance=self.ti[:n],
                    unmet=self.unmet[:n], object_poses=self.poses[:n], complete=complete,
                    stop_reason=stop_reason, tensions=self._tensions(n),
-                   squeeze=self.squeeze[:n], members=self._members())
+                   squeeze=self.squeeze[:n], members=self._members(),
+                   unmet_by_arm=cut(self.unmet_arm))
 
     def _tensions(self, n: int) -> np.ndarray:
         if self.linkage is None:
