@@ -107,8 +107,8 @@ class JointCountError(ShapeError):
         which = ", ".join(self.joints)
         if self.locked:
             which += "; locked, not counted: " + ", ".join(self.locked)
-        InvalidValue.__init__(self, field, actual, f"expected {len(self.joints)} values, one "
-                              f"per joint ({which}), got {actual}")
+        InvalidValue.__init__(self, field, (actual,), f"expected shape ({len(self.joints)},), "
+                              f"got ({actual},): one value per joint ({which})")
 
 
 class DegenerateLinkage(InvalidValue):
@@ -150,12 +150,26 @@ class ScenarioError(MasterHelperError):
 
 
 class IKError(MasterHelperError):
-    """Inverse kinematics failed: the path leaves the workspace or jumps branch."""
+    """Inverse kinematics failed: a tool target out of reach, a poor start, a branch jump.
 
-    def __init__(self, arm: str, time: float, residual: float, reason: str = ""):
+    Attributes:
+        arm: The arm's name.
+        time: Trajectory time [s].
+        residual: Task-row error norm ``|log6|`` at the end [m, rad mixed].
+        cause: "reach" (the target is beyond the arm's reach), "start" (within
+            reach, no convergence from the start posture), "branch" (a jump
+            between samples) or "" (unknown).
+        target: The tool's target placement (world), or None.
+        residual_m, residual_rad: Position and rotation parts of the residual [m], [rad].
+    """
+
+    def __init__(self, arm: str, time: float, residual: float, reason: str = "", *,
+                 cause: str = "", target=None, residual_m: float | None = None,
+                 residual_rad: float | None = None):
         self.arm, self.time, self.residual = arm, time, residual
-        reason = reason or (f"residual {residual:.3g} after the iteration cap; "
-                            "the trajectory leaves the arm's workspace")
+        self.cause, self.target = cause, target
+        self.residual_m, self.residual_rad = residual_m, residual_rad
+        reason = reason or (f"residual {residual:.3g} (m and rad) after the iteration cap")
         super().__init__(f"IK failed for arm {arm!r} at t = {time:.4g} s: {reason}")
 
 

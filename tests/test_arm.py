@@ -84,7 +84,9 @@ def test_absolute_limit_map_is_paper_coordinates():
 def test_unknown_frame_suggests_close_match():
     with pytest.raises(FrameNotFound) as exc:
         Arm.from_robot_data("ur5", tool_frame="tool_0", name="left", with_visuals=False)
-    assert str(exc.value) == "frame 'tool_0' not found in arm 'left'; did you mean 'tool0'?"
+    # The close match first, then the frames at the end of the chain (issue #18).
+    assert str(exc.value).startswith("frame 'tool_0' not found in arm 'left'; did you mean "
+                                     "'tool0'?; frames at the end of the arm's chain: ")
     assert exc.value.name == "tool_0" and "tool0" in exc.value.available
 
 
@@ -111,7 +113,9 @@ def test_unknown_robot_name():
 def test_limits_of_wrong_length(ur5):
     with pytest.raises(ShapeError) as exc:
         Arm(ur5.model, name="left", tool_frame="tool0", torque_limit=[1, 2, 3])
-    assert str(exc.value) == ("arm 'left'.torque_limit = (3,): expected shape (6,), got (3,)")
+    assert str(exc.value) == ("arm 'left'.torque_limit = (3,): expected shape (6,), got (3,): "
+                              "one value per joint (shoulder_pan_joint, shoulder_lift_joint, "
+                              "elbow_joint, wrist_1_joint, wrist_2_joint, wrist_3_joint)")
 
 
 @pytest.mark.parametrize("limit", [[10, 10, -1, 10, 10, 10], [10, 10, 0, 10, 10, 10]])

@@ -81,6 +81,8 @@ def test_ik_failure_names_time_and_residual(ur5):
     with pytest.raises(IKError) as exc:
         solve_ik(ur5, far, ur5.ik_seed, time=0.25, max_iter=50)
     msg = str(exc.value)
-    assert msg.startswith("IK failed for arm 'ur5' at t = 0.25 s: residual ")
+    # The cause (out of reach, with the distance), the tool's target and the residual in units.
+    assert msg.startswith("IK failed for arm 'ur5' at t = 0.25 s: the tool target xyz = [5.0, ")
     assert "\n" not in msg
-    assert "workspace" in msg and exc.value.residual > 1.0
+    assert "out of its reach" in msg and exc.value.cause == "reach" and exc.value.residual > 1.0
+    assert f"(residual {exc.value.residual_m:.3g} m, " in msg

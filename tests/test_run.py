@@ -17,9 +17,11 @@ from conftest import ROOT
 
 SUMMARY_KEYS = {"scenario", "allocator", "complete", "duration_s", "control_dt_s", "sim_dt_s",
                 "wall_time_s", "arms", "tracking", "constraint", "internal_wrench",
-                "load_share", "squeeze", "unmet_deficit", "sum_sq_torque", "plant", "robust"}
+                "load_share", "squeeze", "unmet_deficit", "sum_sq_torque", "plant", "robust",
+                "followed", "followed_reasons", "limits", "payload_mass_kg", "provenance"}
 ARM_KEYS = {"name", "role", "torque_limit", "peak_abs_torque", "peak_abs_required_torque",
-            "saturated_time_s", "max_limit_violation"}
+            "saturated_time_s", "max_limit_violation", "max_velocity_ratio",
+            "min_position_margin_rad", "velocity_limit", "position_limit"}
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +37,7 @@ def test_summary_has_exactly_the_documented_keys(paper_runs):
     summary = json.loads((mh.out_dir / "summary.json").read_text())
     assert set(summary) == SUMMARY_KEYS
     assert set(summary["tracking"]) == {"max_position_error_m", "max_orientation_error_rad",
-                                        "rms_position_error_m"}
+                                        "rms_position_error_m", "tolerance_m"}
     assert set(summary["constraint"]) == {"max_position_residual_m",
                                           "max_orientation_residual_rad"}
     assert set(summary["internal_wrench"]) == {"method", "members", "max_tension_N",
@@ -44,7 +46,7 @@ def test_summary_has_exactly_the_documented_keys(paper_runs):
     assert summary["internal_wrench"]["members"] == ["master-helper"]
     assert set(summary["load_share"]) == {"max_force_imbalance_N", "max_torque_imbalance_Nm"}
     assert summary["squeeze"] == {"set_N": None, "max_deviation_N": 0.0}
-    assert set(summary["unmet_deficit"]) == {"max_norm"}
+    assert set(summary["unmet_deficit"]) == {"max_norm", "tolerance_Nm"}
     for arm in summary["arms"]:
         assert set(arm) == ARM_KEYS
     assert [a["role"] for a in summary["arms"]] == ["master", "helper"]

@@ -1,8 +1,10 @@
 """The ``masterhelper`` command line.
 
-Exit codes: 0 success, 1 a check failed (``verify`` above tolerance, a run
-that diverged or was interrupted), 2 bad input (one line on stderr, no
-traceback, nothing written).
+Exit codes: 0 success, 1 a check failed (``verify`` above tolerance, ``check``
+finding the reference beyond a joint limit, a run that diverged or was
+interrupted, ``run --strict`` not followed), 2 bad input (one line on stderr,
+no traceback, nothing written; an output folder that already holds results,
+unless ``--overwrite``).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from .. import __version__
 from ..errors import IKError, MasterHelperError, ScenarioError, close_matches
 from .capacity import add_parser as add_capacity_parser
 from .capacity import cmd_capacity
+from .provenance import command_line
 from .sweep import add_parser as add_sweep_parser
 from .sweep import cmd_sweep
 
@@ -86,10 +89,20 @@ def build_parser() -> argparse.ArgumentParser:
                        help="override a scenario key, e.g. --set ring.m=4 (repeatable)")
         return p
 
-    p = scenario_cmd("run", "simulate a scenario; print a summary; write summary.json, "
-                     "log.npz, plots and replay.html")
+    p = scenario_cmd("run", "simulate a scenario; print the verdict and a summary; write "
+                     "summary.json, log.npz, plots and replay.html. The planned reference is "
+                     "checked against the joint velocity and position limits first (a warning "
+                     "line per crossing; the run proceeds). A plant that crosses a limit ends "
+                     "the run if limits.on_violation = \"stop\", else the run goes on and its "
+                     "verdict says not followed. Exit 0 when complete (followed or not), 1 when "
+                     "stopped early or (--strict) not followed")
     p.add_argument("--out", metavar="DIR", help="output folder (default: the scenario's "
                    "output.dir, else runs/<scenario name>)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the output folder's results (else a folder holding results "
+                   "is refused)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when the run is not followed (summary.json followed: false)")
     p.add_argument("--allocator", metavar="NAME", help=allocator_help)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-replay", action="store_true", help="skip replay.html")
@@ -102,11 +115,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of reference states (default 50)")
 
     scenario_cmd("check", "validate a scenario file and its path through every arm's "
-                 "workspace (inverse kinematics), without simulating")
+                 "workspace (inverse kinematics) and joint velocity and position limits, "
+                 "without simulating; exit 1 (one line per crossing) when the planned "
+                 "reference crosses a limit")
 
     p = scenario_cmd("compare", "run every allocator on a scenario; print a table; write "
                      "compare.json and compare.png")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-compare)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the output folder's results (else a folder holding results "
+                   "is refused)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the bundled scenarios",
@@ -133,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.command_line = command_line(argv)
     if args.command is None:
         parser.print_help()
         return EXIT_BAD_INPUT
@@ -180,15 +199,30 @@ def _on_trajectory(sc):
 
 
 def cmd_check(args) -> int:
-    from .runner import reference_for
+    from .runner import reference_crossings, reference_for
 
     sc = _load(args)
     with _on_trajectory(sc):  # the path must stay in every arm's workspace
         ref = reference_for(sc)
+    _print_starts(ref)
+    crossed = reference_crossings(sc, ref)
+    if crossed:
+        print(f"{sc.path}: the planned reference crosses {len(crossed)} joint limit(s) — "
+              f"{sc.name}, {sc.duration:g} s at {1 / sc.control_dt:g} Hz:")
+        for c in crossed:
+            print(f"  limit: {c.describe()}")
+        return EXIT_FAILED
     print(f"{sc.path}: ok — {sc.name}: {sc.team.m} arm(s), allocator {sc.allocator}, "
-          f"{sc.duration:g} s at {1 / sc.control_dt:g} Hz, IK along {len(ref.times)} samples")
+          f"{sc.duration:g} s at {1 / sc.control_dt:g} Hz, IK along {len(ref.times)} samples, "
+          "within every joint velocity and position limit")
     print(sc.team.describe())
     return EXIT_OK
+
+
+def _print_starts(ref) -> None:
+    """Say which IK start the planner chose for arms without ik_seed (stderr)."""
+    for name, choice in getattr(ref, "starts", {}).items():
+        print(f"masterhelper: note: {choice.describe(name)}", file=sys.stderr)
 
 
 def cmd_scenarios(args) -> int:
@@ -234,14 +268,23 @@ def cmd_run(args) -> int:
 
     _check_allocator(args.allocator)
     sc = _load(args)
+
+    def warn(line: str) -> None:
+        print(f"masterhelper: warning: {line}", file=sys.stderr)
+
     with _on_trajectory(sc):
         result = run(sc, args.out, args.allocator, progress=_progress(args, sc.name),
                      plots=False if args.no_plots else None,
-                     replay=False if args.no_replay else None)
+                     replay=False if args.no_replay else None, overwrite=args.overwrite,
+                     command=args.command_line, warn=warn)
     print(format_summary(result.summary))
     print(f"results in {result.out_dir}/: " + ", ".join(f.name for f in result.files))
     if not result.log.complete:
         print(f"masterhelper: run stopped early: {result.log.stop_reason}", file=sys.stderr)
+        return EXIT_FAILED
+    if args.strict and not result.summary["followed"]:
+        print("masterhelper: run not followed (--strict): "
+              + "; ".join(result.summary["followed_reasons"]), file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
 
@@ -297,14 +340,19 @@ def cmd_replay(args) -> int:
 
 def cmd_compare(args) -> int:
     from .compare import compare, format_table
-    from .outputs import check_writable
+    from .outputs import check_fresh, check_writable
 
     sc = _load(args)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-compare"
     check_writable(out)  # fail before every allocator has run
+    check_fresh(out, args.overwrite)
     with _on_trajectory(sc):
-        rows, files = compare(sc, out, progress=not getattr(args, "quiet", False))
+        rows, files = compare(sc, out, progress=not getattr(args, "quiet", False),
+                              command=args.command_line)
     print(format_table(rows))
+    followed = sum(r["followed"] for r in rows)
+    print(f"{followed} of {len(rows)} allocators followed the motion"
+          + ("" if followed == len(rows) else " (see followed_reasons in compare.json)"))
     print(f"results in {out}/: " + ", ".join(f.name for f in files))
     return EXIT_OK
 
@@ -315,20 +363,33 @@ COMMANDS = {"run": cmd_run, "verify": cmd_verify, "check": cmd_check, "scenarios
 
 
 def format_summary(s: dict) -> str:
-    """A summary.json as a table a person can read."""
-    lines = [f"{s['scenario']} — allocator {s['allocator']}, {s['duration_s']:g} s simulated "
-             f"(control {1e3 * s['control_dt_s']:g} ms, sim {1e3 * s['sim_dt_s']:g} ms) "
-             f"in {s['wall_time_s']:.2f} s" + ("" if s.get("complete", True) else " [INCOMPLETE]")]
-    header = f"  {'arm':<10} {'role':<7} {'limit [N m]':<24} {'peak |tau|':<24} " \
-             f"{'peak required':<24} {'saturated [s]':<20} viol"
-    lines.append(header)
-    for a in s["arms"]:
-        def fmt(xs):
-            return "—" if xs is None else " ".join(f"{x:.0f}" for x in xs)
-        sat = " ".join(f"{x:.2f}" for x in a["saturated_time_s"])
-        lines.append(f"  {a['name']:<10} {a['role']:<7} {fmt(a['torque_limit']):<24} "
-                     f"{fmt(a['peak_abs_torque']):<24} {fmt(a['peak_abs_required_torque']):<24} "
-                     f"{sat:<20} {a['max_limit_violation']:.1e}")
+    """A summary.json as a table a person can read: the verdict first, in one line."""
+    from .verdict import Verdict
+
+    lines = []
+    if "followed" in s:
+        lines.append(Verdict(s["followed"], s.get("followed_reasons", [])).line())
+    lines.append(f"{s['scenario']} — allocator {s['allocator']}, {s['duration_s']:g} s simulated "
+                 f"(control {1e3 * s['control_dt_s']:g} ms, sim {1e3 * s['sim_dt_s']:g} ms) "
+                 f"in {s['wall_time_s']:.2f} s" + ("" if s.get("complete", True)
+                                                  else " [INCOMPLETE]"))
+
+    def fmt(xs):
+        return "—" if xs is None else " ".join(f"{x:.0f}" for x in xs)
+
+    def ratio(a):
+        r = a.get("max_velocity_ratio")
+        return "—" if r is None else f"{r:.2f}"
+
+    head = ["arm", "role", "limit [N m]", "peak |tau|", "peak required", "saturated [s]",
+            "viol", "|v|/limit"]
+    rows = [[a["name"], a["role"], fmt(a["torque_limit"]), fmt(a["peak_abs_torque"]),
+             fmt(a["peak_abs_required_torque"]),
+             " ".join(f"{x:.2f}" for x in a["saturated_time_s"]),
+             f"{a['max_limit_violation']:.1e}", ratio(a)] for a in s["arms"]]
+    widths = [max(len(h), *(len(r[c]) for r in rows)) for c, h in enumerate(head)]
+    for r in [head] + rows:
+        lines.append("  " + " ".join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip())
     t, c, w = s["tracking"], s["constraint"], s["internal_wrench"]
     lines.append(f"  tracking: max {1e3 * t['max_position_error_m']:.4g} mm, "
                  f"rms {1e3 * t['rms_position_error_m']:.4g} mm, "

@@ -13,11 +13,14 @@ import numpy as np
 from ..control.allocator import allocator_names
 from .outputs import staged_dir, summarize, write_bytes, write_json
 from .progress import text_progress
-from .runner import reference_for, simulator_for
+from .provenance import provenance
+from .runner import reference_crossings, reference_for, simulator_for
 from .scenario import Scenario
+from .verdict import add_verdict
 
 COLUMNS = [
     ("allocator", "allocator", "{}"),
+    ("followed", "followed", "{}"),
     ("max_position_error_m", "max pos err [mm]", "{:.3g}"),
     ("max_limit_violation_Nm", "over limit [N m]", "{:.3g}"),
     ("saturated_time_s", "saturated [s]", "{:.3g}"),
@@ -33,7 +36,7 @@ COLUMNS = [
 
 
 def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
-            progress: bool = True) -> tuple[list[dict], list[Path]]:
+            progress: bool = True, command: str | None = None) -> tuple[list[dict], list[Path]]:
     """Run each allocator on the scenario; write compare.json and compare.png.
 
     Args:
@@ -41,13 +44,16 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
         out_dir: Folder for compare.json and compare.png (written whole).
         allocators: Names to run; every registered allocator if None.
         progress: Show a progress line per allocator.
+        command: The command line, recorded in compare.json's ``provenance``.
 
     Returns:
-        ``(rows, files)``: one dict per allocator (keys as in :data:`COLUMNS`),
+        ``(rows, files)``: one dict per allocator (keys as in :data:`COLUMNS`, plus
+        ``followed_reasons``: the verdict, :mod:`masterhelper.app.verdict`),
         and the files written. A run stopped early (e.g. an infeasible QP) has
         ``status`` saying why; its numbers cover the time before the stop.
     """
     ref = reference_for(scenario)
+    planned = reference_crossings(scenario, ref)
     rows = []
     for name in allocators or allocator_names():
         report = text_progress(f"{scenario.name} / {name}") if progress else None
@@ -55,9 +61,16 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
         s = summarize(scenario=scenario.name, allocator=name, team=scenario.team, log=log,
                       control_dt=scenario.control_dt, sim_dt=scenario.sim_dt, wall_time_s=0.0,
                       squeeze_N=scenario.squeeze_N)
+        if not log.complete:
+            s["stop_reason"] = log.stop_reason
+        verdict = add_verdict(s, scenario.team, log, tolerance_m=scenario.tolerance_m,
+                              unmet_tolerance_Nm=scenario.unmet_tolerance_Nm,
+                              on_violation=scenario.on_violation, reference_crossings=planned)
         steps = max(len(log.t), 1)
         rows.append({
             "allocator": name,
+            "followed": verdict.followed,
+            "followed_reasons": verdict.reasons,
             "max_position_error_m": s["tracking"]["max_position_error_m"],
             "max_limit_violation_Nm": max(a["max_limit_violation"] for a in s["arms"]),
             "saturated_time_s": max(max(a["saturated_time_s"]) for a in s["arms"]),
@@ -69,8 +82,10 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
         })
     files = []
     with staged_dir(out_dir) as tmp:
-        files.append(write_json(tmp / "compare.json", {"scenario": scenario.name,
-                                                       "rows": rows}))
+        files.append(write_json(tmp / "compare.json", {
+            "scenario": scenario.name, "rows": rows,
+            "reference_limits": [c.as_json() for c in planned],
+            "provenance": provenance(scenario, command)}))
         files.append(_plot(rows, tmp / "compare.png", scenario.name))
     return rows, [Path(out_dir) / f.name for f in files]
 
@@ -100,6 +115,8 @@ def format_table(rows: list[dict], markdown: bool = False) -> str:
             value = r[key]
             if key == "max_position_error_m":
                 value = 1e3 * value
+            if key == "followed":
+                value = "yes" if value else "NO"
             cells.append(fmt.format(value))
         body.append(cells)
     if markdown:

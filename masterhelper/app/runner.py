@@ -273,7 +273,7 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     wall = time.perf_counter() - start
     if watch is not None and watch.crossing is not None:
         c = watch.crossing
-        log.stop_reason = f"t = {c.t:.4g} s: {c.describe()} (limits.on_violation = \"stop\")"
+        log.stop_reason = f"{c.describe()} (limits.on_violation = \"stop\")"
     summary = summarize(scenario=scenario.name, allocator=allocator, team=scenario.team,
                         log=log, control_dt=scenario.control_dt, sim_dt=scenario.sim_dt,
                         wall_time_s=wall, squeeze_N=scenario.squeeze_N)

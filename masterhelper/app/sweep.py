@@ -31,7 +31,6 @@ import itertools
 import json
 import math
 import os
-import platform
 import re
 import shlex
 import sys
@@ -43,13 +42,15 @@ from pathlib import Path
 
 from ..errors import MasterHelperError, close_matches
 from .outputs import OutputError, check_writable, write_bytes, write_json
+from .provenance import package_versions
 
 #: Override that carries a point's seed (the plant keys of issue #7). Until a
 #: scenario knows it, ``--seeds`` is rejected by the validation like any unknown key.
 SEED_KEY = "plant.seed"
 
 #: Columns every row has, after the swept keys.
-POINT_COLUMNS = ("seed", "allocator", "complete", "stop_reason", "wall_time_s", "worker")
+POINT_COLUMNS = ("seed", "allocator", "complete", "followed", "followed_reasons", "stop_reason",
+                 "wall_time_s", "worker")
 
 #: Metrics drawn in sweep.png: (column, label).
 PLOT_METRICS = (
@@ -62,7 +63,8 @@ PLOT_METRICS = (
 #: stop_reason prefix of a point lost with its workers (recomputed on resume).
 LOST = "worker lost: "
 
-_SUMMARY_COLUMNS_SKIPPED = ("scenario", "allocator", "complete", "stop_reason", "wall_time_s")
+_SUMMARY_COLUMNS_SKIPPED = ("scenario", "allocator", "complete", "followed", "followed_reasons",
+                            "stop_reason", "wall_time_s", "provenance", "limits")
 
 
 class GridError(MasterHelperError):
@@ -336,10 +338,12 @@ def run_point(scenario: str | os.PathLike, overrides: dict, allocator: str | Non
         allocator: Allocator name; the scenario's if None.
 
     Returns:
-        ``{"allocator", "complete", "stop_reason", "wall_time_s", **flatten(summary)}``:
-        ``wall_time_s`` is the point's whole time (load, plan, simulate, write)
-        [s]; a point that fails (a bad value, IK) has ``complete`` False, its
-        reason in ``stop_reason`` and no summary numbers.
+        ``{"allocator", "complete", "followed", "followed_reasons", "stop_reason",
+        "wall_time_s", **flatten(summary)}``: ``wall_time_s`` is the point's whole
+        time (load, plan, simulate, write) [s]; ``followed_reasons`` the verdict's
+        reasons joined by " | "; a point that fails (a bad value, IK) has
+        ``complete`` and ``followed`` False, its reason in ``stop_reason`` and no
+        summary numbers.
     """
     from .runner import run
     from .scenario import load
@@ -350,10 +354,13 @@ def run_point(scenario: str | os.PathLike, overrides: dict, allocator: str | Non
         with tempfile.TemporaryDirectory(prefix="masterhelper-point-") as tmp:
             summary = run(sc, Path(tmp) / "run", allocator, plots=False, replay=False).summary
     except MasterHelperError as exc:
-        return {"allocator": allocator or "", "complete": False,
-                "stop_reason": _one_line(f"{type(exc).__name__}: {exc}"),
+        reason = _one_line(f"{type(exc).__name__}: {exc}")
+        return {"allocator": allocator or "", "complete": False, "followed": False,
+                "followed_reasons": f"the point failed: {reason}", "stop_reason": reason,
                 "wall_time_s": time.perf_counter() - start}
     row = {"allocator": summary["allocator"], "complete": bool(summary["complete"]),
+           "followed": bool(summary["followed"]),
+           "followed_reasons": " | ".join(summary["followed_reasons"]),
            "stop_reason": summary.get("stop_reason", ""),
            "wall_time_s": time.perf_counter() - start}
     row.update(flatten({k: v for k, v in summary.items() if k not in _SUMMARY_COLUMNS_SKIPPED}))
@@ -428,6 +435,11 @@ class SweepResult:
     def incomplete(self) -> int:
         return sum(r.get("complete") != "true" for r in self.rows)
 
+    @property
+    def not_followed(self) -> int:
+        """Rows whose run was not followed (``followed`` false, failed points included)."""
+        return sum(r.get("followed") != "true" for r in self.rows)
+
 
 def _row_of(future, point: Point, keys: list[str]) -> dict[str, str]:
     """A finished future as a results.csv row (cells); a failure is a row with its reason."""
@@ -451,22 +463,11 @@ def _row_of(future, point: Point, keys: list[str]) -> dict[str, str]:
     return {k: _cell(v) for k, v in row.items()}
 
 
-def _versions() -> dict:
-    from importlib import metadata
-
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("masterhelper", "pin", "numpy", "dask", "distributed", "matplotlib"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
-
-
-def _resume_rows(out: Path, plan: Plan) -> list[dict[str, str]]:
-    """Rows of a previous run of this sweep in ``out`` (fails if it holds another sweep)."""
+def _resume_rows(out: Path, plan: Plan, overwrite: bool = False) -> list[dict[str, str]]:
+    """Rows of a previous run of this sweep in ``out`` (fails if it holds another sweep);
+    none with ``overwrite`` (the sweep starts afresh and replaces them)."""
     info_path, csv_path = out / "sweep.json", out / "results.csv"
-    if not csv_path.is_file():
+    if overwrite or not csv_path.is_file():
         return []
     try:
         old = json.loads(info_path.read_text()).get("identity")
@@ -474,7 +475,8 @@ def _resume_rows(out: Path, plan: Plan) -> list[dict[str, str]]:
         old = None
     if old != plan.identity():
         raise OutputError(str(out), "holds results of another sweep (scenario, --set, grid "
-                          "keys or --seeds differ, or no sweep.json); choose another --out")
+                          "keys or --seeds differ, or no sweep.json); choose another --out, "
+                          "or give --overwrite to replace them")
     return read_results(csv_path)
 
 
@@ -482,7 +484,8 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
           out_dir: str | os.PathLike | None = None, sets: dict | None = None,
           seeds: int | None = None, allocators: Sequence[str] | None = None,
           plan: Plan | None = None, progress: Callable[[int, int], None] | None = None,
-          should_stop: Callable[[], bool] | None = None, command: str = "") -> SweepResult:
+          should_stop: Callable[[], bool] | None = None, command: str = "",
+          overwrite: bool = False) -> SweepResult:
     """Run every point of a sweep on a Dask cluster; write results.csv, sweep.json, sweep.png.
 
     Args:
@@ -494,6 +497,8 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
         should_stop: Polled while waiting; True cancels the points not finished
             and keeps the finished rows (``interrupted``).
         command: The command line, recorded in sweep.json.
+        overwrite: Discard the rows already in ``out_dir`` (of this sweep or another)
+            and compute every point; else they are reused (another sweep's: refused).
 
     Returns:
         The :class:`SweepResult`. Points already in ``out_dir/results.csv`` (from
@@ -506,7 +511,7 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
     plan = plan or plan_sweep(scenario, grids, sets=sets, seeds=seeds, allocators=allocators)
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"{plan.name}-sweep"
     check_writable(out, create=True)
-    previous = _resume_rows(out, plan)
+    previous = _resume_rows(out, plan, overwrite)
     out.mkdir(exist_ok=True)
     keys = plan.keys
     by_ident = {p.ident: p for p in plan.points}
@@ -533,7 +538,7 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
         "identity": plan.identity(),
         "cluster": {"scheduler": client.scheduler_info().get("address"),
                     "workers": len(client.scheduler_info().get("workers", {}))},
-        "versions": _versions(),
+        "versions": package_versions(),
         "status": "running",
     }
     write_json(out / "sweep.json", info)
@@ -585,6 +590,7 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
     info.update({"status": "interrupted" if interrupted else "complete",
                  "done": len(rows), "computed": computed, "reused": reused,
                  "incomplete_points": sum(r.get("complete") != "true" for r in ordered),
+                 "not_followed_points": sum(r.get("followed") != "true" for r in ordered),
                  "wall_time_s": time.perf_counter() - start})
     files.append(write_json(out / "sweep.json", info))
     return SweepResult(out, ordered, files, computed, reused, interrupted,
@@ -711,6 +717,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--allocator", action="extend", nargs="+", metavar="NAME",
                    help="allocators to run at every point, or 'all' (default: the scenario's)")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-sweep)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="discard the results already in --out and compute every point (else "
+                   "the same sweep resumes and another sweep's folder is refused)")
     p.add_argument("--workers", type=int, metavar="N",
                    help=f"local cluster's worker processes (default: cores, {os.cpu_count()})")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -787,7 +796,7 @@ def cmd_sweep(args) -> int:
                       progress=_points_progress("validating", quiet or not sys.stderr.isatty()))
     out = Path(args.out) if args.out else Path("runs") / f"{plan.name}-sweep"
     check_writable(out)
-    _resume_rows(out, plan)  # another sweep's folder: fail before starting a cluster
+    _resume_rows(out, plan, args.overwrite)  # another sweep's folder: fail before a cluster
     from distributed import Client
 
     with _Interrupt() as stop, contextlib.ExitStack() as stack:
@@ -806,12 +815,14 @@ def cmd_sweep(args) -> int:
                   f"{client.scheduler_info().get('address')}", file=sys.stderr)
         result = sweep(args.scenario, args.grid, client=client, out_dir=out, plan=plan,
                        progress=_points_progress(f"{plan.name} sweep", quiet),
-                       should_stop=lambda: stop.flag, command=_command(args))
+                       should_stop=lambda: stop.flag, command=_command(args),
+                       overwrite=args.overwrite)
     names = ", ".join(f.name for f in result.files)
     print(f"sweep: {len(result.rows)} of {len(plan.points)} points in {result.out_dir}/ "
           f"({result.computed} computed now, {result.reused} reused) in "
-          f"{result.wall_time_s:.1f} s on {workers} worker(s); {result.incomplete} stopped "
-          f"early or failed (see complete, stop_reason)")
+          f"{result.wall_time_s:.1f} s on {workers} worker(s); {result.not_followed} not "
+          f"followed (see followed, followed_reasons), {result.incomplete} stopped early or "
+          f"failed (see complete, stop_reason)")
     print(f"results in {result.out_dir}/: {names}")
     if result.interrupted:
         print(f"masterhelper: sweep stopped early: interrupted; {len(result.rows)} finished "

@@ -148,6 +148,16 @@ def add_verdict(summary: dict, team: Team, log: Log, *, tolerance_m: float,
         stop_crossing: The crossing that stopped the run (``on_violation = "stop"``).
     """
     per_arm, crossings = plant_limits(team, log)
+    if stop_crossing is not None:  # the state that stopped the run is not a log row
+        entry = per_arm[[a.name for a in team.arms].index(stop_crossing.arm)]
+        c = stop_crossing
+        if c.kind == "velocity":
+            entry["max_velocity_ratio"] = max(entry["max_velocity_ratio"] or 0.0,
+                                              abs(c.value) / c.limit)
+        else:
+            beyond = -abs(c.value - c.limit)
+            entry["min_position_margin_rad"] = min(entry["min_position_margin_rad"] or 0.0,
+                                                   beyond)
     if stop_crossing is not None and all(
             (c.arm, c.joint, c.kind) != (stop_crossing.arm, stop_crossing.joint,
                                          stop_crossing.kind) for c in crossings):

@@ -12,7 +12,7 @@ pseudo-inverse plus a null-space posture term for redundant arms).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -20,6 +20,7 @@ import pinocchio as pin
 from ..errors import IKError
 from ..model.team import Team
 from .ik import solve_ik
+from .ik_start import choose_start
 from .trajectories import Trajectory
 
 
@@ -44,6 +45,9 @@ class Reference:
     q: list
     v: list
     a: list
+    #: Arm name -> the start IK chose for an arm without ik_seed
+    #: (:class:`~masterhelper.motion.ik_start.StartChoice`).
+    starts: dict = field(default_factory=dict)
 
     def arm_sample(self, i: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q_d, v_d, a_d)`` of arm i at sample k."""
@@ -72,7 +76,9 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
     their spare freedom with a null-space posture term ``N z``,
     ``z = -posture_gain (q_d ⊖ ik_seed)``, in the rates (``ż = -posture_gain q̇_d``
     in the accelerations), and carry it into the next sample's IK guess so that
-    ``q_d`` follows its own rates.
+    ``q_d`` follows its own rates. An arm without a given ``ik_seed`` starts
+    from the best of several IK starts (:func:`~masterhelper.motion.ik_start.choose_start`,
+    recorded in ``Reference.starts``), which then also serves as its posture.
 
     Args:
         team: The team (grasps give each tool's target).
@@ -94,10 +100,15 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
     twists = np.array([s[1] for s in samples])
     accs = np.array([s[2] for s in samples])
     qs, vs, as_ = [], [], []
+    starts = {}
     for i, arm in enumerate(team.arms):
         grasp, rows = team.grasps[i], arm.task_rows
         redundant = arm.nv > len(rows)
-        q_prev, null_rate = arm.ik_seed, np.zeros(arm.nv)
+        seed = arm.ik_seed
+        if not arm.ik_seed_given and len(times):  # several starts; the posture follows
+            starts[arm.name] = choose_start(arm, poses[0] * grasp, float(times[0]))
+            seed = starts[arm.name].q
+        q_prev, null_rate = seed, np.zeros(arm.nv)
         Q = np.empty((len(times), arm.nq))
         V = np.empty((len(times), arm.nv))
         A = np.empty((len(times), arm.nv))
@@ -105,7 +116,8 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
             guess = q_prev
             if k and redundant:
                 guess = pin.integrate(arm.model, q_prev, (t - times[k - 1]) * null_rate)
-            q = solve_ik(arm, poses[k] * grasp, guess, posture=arm.ik_seed, time=float(t))
+            q = solve_ik(arm, poses[k] * grasp, guess, posture=seed, time=float(t),
+                         start="the previous sample's solution" if k else "")
             jump = float(np.max(np.abs(pin.difference(arm.model, q_prev, q)))) if k else 0.0
             if jump > max_joint_step:
                 raise IKError(arm.name, float(t), 0.0,
@@ -117,7 +129,7 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
             v = joint_rates(J, nu_tool[rows])
             if redundant:
                 N = np.eye(arm.nv) - np.linalg.pinv(J) @ J
-                null_rate = N @ (-posture_gain * pin.difference(arm.model, arm.ik_seed, q))
+                null_rate = N @ (-posture_gain * pin.difference(arm.model, seed, q))
                 v = v + null_rate
             a = joint_rates(J, (a_tool - arm.tool_drift(q, v))[rows])
             if redundant:
@@ -127,4 +139,4 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
         qs.append(Q)
         vs.append(V)
         as_.append(A)
-    return Reference(times, poses, twists, accs, qs, vs, as_)
+    return Reference(times, poses, twists, accs, qs, vs, as_, starts)
