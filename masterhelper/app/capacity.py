@@ -79,8 +79,11 @@ from ..errors import InfeasibleAllocation, MasterHelperError
 from ..model.payload import Payload
 from ..model.team import Team
 from ..motion.planning import Reference
-from .outputs import check_writable, staged_dir, write_bytes, write_json
+from ..model.limits import LimitCrossing, motion_limits
+from .outputs import check_fresh, check_writable, staged_dir, write_bytes, write_json
+from .provenance import provenance
 from .scenario import Scenario
+from .verdict import capacity_verdict
 
 #: Relative tolerance of the bisection on the mass: ``hi / lo - 1``.
 TOLERANCE = 1e-3
@@ -626,10 +629,24 @@ class CapacityReport:
     search: OrderSearch | None = None
     wall_time_s: float = 0.0
     files: list[Path] = field(default_factory=list)
+    #: The scenario's payload mass [kg] (what ``followed`` is judged at).
+    mass_kg: float = 0.0
+    #: The planned reference's joint velocity and position limit crossings.
+    reference_crossings: list[LimitCrossing] = field(default_factory=list)
+
+    def verdicts(self) -> dict:
+        """Per allocator, the predicted verdict of a run at the scenario's mass."""
+        return {n: capacity_verdict(self.mass_kg, c.max_payload_kg, _describe(c.limiting),
+                                    self.reference_crossings) for n, c in self.results.items()}
 
     def as_json(self) -> dict:
+        verdicts = self.verdicts()
         out = {"scenario": self.scenario, "tolerance": self.tolerance,
-               "allocators": {n: c.as_json() for n, c in self.results.items()},
+               "scenario_mass_kg": self.mass_kg,
+               "allocators": {n: {**c.as_json(), "followed": verdicts[n].followed,
+                                  "followed_reasons": verdicts[n].reasons}
+                              for n, c in self.results.items()},
+               "reference_limits": [c.as_json() for c in self.reference_crossings],
                "order": list(self.order)}
         if self.search is not None:
             out["order_search"] = self.search.as_json()
@@ -687,21 +704,30 @@ def evaluate(scenario: Scenario, allocators: Sequence[str] | None = None, *,
     else:
         chosen = [a.name for a in scenario.team.arms]
     results = {n: capacity(scenario, ref, n, chosen, tolerance=tolerance) for n in names}
+    crossings = []
+    for i, arm in enumerate(scenario.team.arms):
+        crossings += motion_limits(arm, ref.times, ref.q[i], ref.v[i])[1]
     return CapacityReport(scenario.name, tolerance, list(chosen), results, search,
-                          time.perf_counter() - start)
+                          time.perf_counter() - start, mass_kg=float(scenario.team.payload.mass),
+                          reference_crossings=crossings)
 
 
 def format_table(report: CapacityReport) -> str:
     """The capacities as a table a person can read."""
     lines = [f"{report.scenario}: payload capacity along the reference, cascade order "
              f"{' > '.join(report.order)} (tolerance {100 * report.tolerance:g} %)",
-             f"  {'allocator':<16} {'max payload [kg]':>16}  {'limiting (t, arm, joint)':<44}",
+             f"  {'allocator':<16} {'max payload [kg]':>16}  {'limiting (t, arm, joint)':<44}  "
+             f"followed at {report.mass_kg:g} kg",
              ]
+    verdicts = report.verdicts()
     for name, c in report.results.items():
         kg = "unbounded" if c.max_payload_kg is None else f"{c.max_payload_kg:.4g}"
         lim = "—" if c.limiting is None else \
             f"t = {c.limiting.t:.3f} s, {c.limiting.arm}, {c.limiting.joint}"
-        lines.append(f"  {name:<16} {kg:>16}  {lim:<44}")
+        lines.append(f"  {name:<16} {kg:>16}  {lim:<44}  "
+                     f"{'yes' if verdicts[name].followed else 'NO'}")
+    for crossing in report.reference_crossings:
+        lines.append(f"  the planned reference crosses a limit: {crossing.describe()}")
     s = report.search
     if s is not None:
         def kg(x):
@@ -767,6 +793,9 @@ def add_parser(subparsers) -> None:
                    "search beyond)")
     p.add_argument("--json", metavar="FILE", help="also write the JSON here")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-capacity)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the output folder's results (else a folder holding results "
+                   "is refused)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (repeatable)")
 
@@ -782,11 +811,13 @@ def cmd_capacity(args) -> int:
     sc = _load(args)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-capacity"
     check_writable(out)
+    check_fresh(out, args.overwrite)
     if args.json:
         check_writable(args.json, folder=False)
     with _on_trajectory(sc):
         report = evaluate(sc, allocators, order=args.order)
     data = report.as_json()
+    data["provenance"] = provenance(sc, getattr(args, "command_line", None))
     with staged_dir(out) as tmp:
         files = [write_json(tmp / "capacity.json", data),
                  write_margin_plot(tmp / "capacity_margin.png", report)]

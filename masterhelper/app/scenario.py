@@ -686,9 +686,9 @@ def _arm_key(default: str, exc: MasterHelperError, specs: list[tuple[str, dict]]
     if isinstance(exc, FrameNotFound) and exc.arm in names:
         return _join(names[exc.arm], "tool_frame")
     if isinstance(exc, InvalidValue):
-        found = re.fullmatch(r"arm '(.*)'\.(\w+)", exc.field)
+        found = re.fullmatch(r"arm '(.*)'\.(\w+)((?:\[\d+\])?)", exc.field)
         if found and found.group(1) in names and found.group(2) in SCHEMA["arms"]:
-            return _join(names[found.group(1)], found.group(2))
+            return _join(names[found.group(1)], found.group(2)) + found.group(3)
     if len(specs) == 1 and default == specs[0][0]:
         return _join(default, "robot")
     return default

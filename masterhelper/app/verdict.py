@@ -183,3 +183,23 @@ def add_verdict(summary: dict, team: Team, log: Log, *, tolerance_m: float,
     summary.clear()
     summary.update(ordered)
     return verdict
+
+
+def capacity_verdict(mass_kg: float, max_payload_kg: float | None, limiting: str,
+                     crossings: Sequence[LimitCrossing] = ()) -> Verdict:
+    """Whether a run at the scenario's mass would be followed, as ``capacity`` predicts
+    it on the planned reference: the mass within the allocator's capacity (nothing
+    unmet, no torque over a limit) and the reference within every joint limit.
+
+    Args:
+        mass_kg: The scenario's payload mass [kg].
+        max_payload_kg: The allocator's capacity [kg]; None when unbounded.
+        limiting: What limits it ("t = .. s, arm, joint"), for the reason.
+        crossings: The planned reference's joint limit crossings.
+    """
+    reasons = []
+    if max_payload_kg is not None and mass_kg > max_payload_kg:
+        reasons.append(f"payload {mass_kg:.4g} kg above the capacity {max_payload_kg:.4g} kg "
+                       f"({limiting}): torque would be unmet")
+    reasons += [f"the planned reference crosses a limit: {c.describe()}" for c in crossings]
+    return Verdict(not reasons, reasons)

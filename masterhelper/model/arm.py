@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import io
 import os
 import sys
@@ -232,13 +233,9 @@ class Arm:
         names = robot_data_names()
         if robot not in names:
             raise RobotNotFound(robot, "not an example-robot-data robot", names)
-        import example_robot_data
-
-        with _quiet():
-            wrapper = example_robot_data.load(robot)
-        model = wrapper.model
+        model, visual = _robot_data(robot)  # Arm copies both: the cache stays pristine
         return cls(model, name=name or robot, tool_frame=tool_frame,
-                   visual_model=wrapper.visual_model if with_visuals else None,
+                   visual_model=visual if with_visuals else None,
                    source=robot, **kwargs)
 
     @classmethod
@@ -390,6 +387,17 @@ class Arm:
         T = np.tril(np.ones((n, n)))
         # tau_rel = T^T tau_abs, so tau_abs = T^-T tau_rel.
         return np.linalg.inv(T).T
+
+
+@functools.lru_cache(maxsize=8)
+def _robot_data(robot: str) -> tuple[pin.Model, pin.GeometryModel]:
+    """example-robot-data's model and visual model of ``robot``, loaded once per process
+    (a load parses the URDF and its meshes: ~2 s for a Panda)."""
+    import example_robot_data
+
+    with _quiet():
+        wrapper = example_robot_data.load(robot)
+    return wrapper.model, wrapper.visual_model
 
 
 def prefixed(model: pin.Model, prefix: str) -> pin.Model:

@@ -14,8 +14,12 @@ optional times ``t``. The path is a function of s ∈ [0, 1]:
   is only C¹ at the knots unless a nonlinear system is solved), and it passes
   through every waypoint exactly. It asks the whole path to stay within π of
   ``R_0`` (where ``log3`` is one-to-one); a path that turns further is refused
-  (split it into two scenarios). The body rate is ``Jexp3(r) r'`` and its
-  derivative ``Jexp3(r) (r'' - Hlog3(R_rel, w) w)`` (Pinocchio's Jexp3, Hlog3).
+  (split it into two scenarios). The body rate per unit s is ``w = Jexp3(r) r'``
+  and its derivative ``Jexp3(r) r'' + (d/ds Jexp3(r)) r'``, the last factor a
+  central difference of Pinocchio's Jexp3 along r' (step :data:`JEXP3_STEP`):
+  it agrees with the closed form ``Jexp3(r) (r'' - Hlog3(R_rel, w) w)`` to about
+  1e-11 where that is accurate (beyond 0.1 rad); Hlog3 is NaN at the identity,
+  where every such path starts, and loses digits near it.
 - **Ends.** With times the spline is clamped (``dp/ds = dr/ds = 0`` at both
   ends) and the timing is linear (``s = t / T``), so the object passes waypoint
   i at ``t_i`` and starts and ends at rest. Without times the spline is natural
@@ -40,6 +44,8 @@ from .trajectories import Trajectory, register_trajectory
 ROTATION_LENGTH = 0.1
 #: ``trajectory.timing`` values of a waypoint path ("auto": "times" if times are given).
 TIMINGS = ("auto", "min-jerk", "times")
+#: Step of the central difference of Jexp3 along r' [rad] (relative to |r'| when above 1).
+JEXP3_STEP = 1e-5
 #: Largest rotation from the first waypoint [rad] the rotation spline may reach.
 MAX_ROTATION = math.pi - 1e-3
 FIELD = "trajectory.waypoints"
@@ -232,13 +238,16 @@ class Waypoints(Trajectory):
         r, dr, ddr = self.rotation(s)
         R_rel = pin.exp3(r)
         R = self.R0 @ R_rel
-        w = pin.Jexp3(r) @ dr  # body angular rate per unit s
-        dw = pin.Jexp3(r) @ (ddr - pin.Hlog3(R_rel, w) @ w)
+        J = pin.Jexp3(r)
+        w = J @ dr  # body angular rate per unit s
+        h = JEXP3_STEP / max(1.0, float(np.linalg.norm(dr)))
+        dJ = (pin.Jexp3(r + h * dr) - pin.Jexp3(r - h * dr)) / (2 * h)  # d Jexp3 / ds
+        dw = J @ ddr + dJ @ dr
         v = R.T @ dp  # body linear rate per unit s
         dv = R.T @ ddp - np.cross(w, v)
         return pin.SE3(R, p), np.concatenate([v, w]), np.concatenate([dv, dw])
 
 
 def _describe(pose: pin.SE3) -> dict:
-    return {"xyz": [round(float(x), 6) for x in pose.translation],
-            "rpy": [round(float(x), 6) for x in pin.rpy.matrixToRpy(pose.rotation)]}
+    return {"xyz": [round(float(x), 6) + 0.0 for x in pose.translation],
+            "rpy": [round(float(x), 6) + 0.0 for x in pin.rpy.matrixToRpy(pose.rotation)]}
