@@ -134,12 +134,14 @@ def test_cli_json_format(tmp_path, capsys):
                  "--out", str(out)])
     assert code == 0
     data = json.loads(js.read_text())
-    assert set(data) == {"scenario", "tolerance", "allocators", "order"}
+    assert set(data) == {"scenario", "tolerance", "allocators", "order", "scenario_mass_kg",
+                         "reference_limits", "provenance"}
     assert data["scenario"] == "paper_planar" and data["tolerance"] == cap.TOLERANCE
     assert data["order"] == ["master", "helper"]
     assert list(data["allocators"]) == ["master-helper", "master-only"]
     for entry in data["allocators"].values():
-        assert set(entry) == {"max_payload_kg", "limiting", "reason"}
+        assert set(entry) == {"max_payload_kg", "limiting", "reason", "followed",
+                              "followed_reasons"}
         assert isinstance(entry["reason"], str) and entry["reason"]
     mh, mo = data["allocators"]["master-helper"], data["allocators"]["master-only"]
     assert mh["max_payload_kg"] is None and mh["limiting"] is None  # helper unlimited

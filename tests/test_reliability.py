@@ -78,7 +78,9 @@ def test_same_scenario_gives_byte_identical_summaries(tmp_path):
         assert main(["run", "ur5_pair_box", "--out", str(out), "--no-replay", "--no-plots",
                      "--quiet"]) == 0
         text = (out / "summary.json").read_text()
-        texts.append(re.sub(r'"wall_time_s": [0-9.e+-]+', '"wall_time_s": X', text))
+        text = re.sub(r'"wall_time_s": [0-9.e+-]+', '"wall_time_s": X', text)
+        # The recorded command line names its own --out (provenance, issue #18).
+        texts.append(text.replace(str(out), "OUT"))
     assert texts[0] == texts[1]
     assert '"wall_time_s": X' in texts[0]
 
@@ -87,7 +89,11 @@ def test_rerun_replaces_the_folder_whole(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     (out / "stale.txt").write_text("from an older run")
-    assert main(["run", "paper_planar", "--out", str(out), "--no-replay", "--no-plots",
-                 "--quiet", "--set", "simulation.duration=0.05"]) == 0
+    # A folder that holds results is refused (issue #18) unless --overwrite ...
+    argv = ["run", "paper_planar", "--out", str(out), "--no-replay", "--no-plots",
+            "--quiet", "--set", "simulation.duration=0.05"]
+    assert main(argv) == 2 and os.listdir(out) == ["stale.txt"]
+    # ... which replaces it whole.
+    assert main([*argv, "--overwrite"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["log.npz", "summary.json"]
     assert os.listdir(tmp_path) == ["run"]

@@ -152,7 +152,8 @@ def test_local_cluster_rows_equal_direct_runs(client, tmp_path):
         assert len({r["sum_sq_torque"] for r in rows if r["allocator"] == allocator}) == 4
     # The columns: swept keys first, then the point's columns, then the summary's numbers.
     head = list(rows[0])
-    assert head[:8] == ["payload.mass", "simulation.dt", *sw.POINT_COLUMNS]
+    n = 2 + len(sw.POINT_COLUMNS)
+    assert head[:n] == ["payload.mass", "simulation.dt", *sw.POINT_COLUMNS]
     assert "tracking.max_position_error_m" in head and "arms.master.peak_abs_torque.2" in head
     info = json.loads((out / "sweep.json").read_text())
     assert info["grids"] == {"payload.mass": [4.0, 9.0], "simulation.dt": [1e-4, 2e-4]}

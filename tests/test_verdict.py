@@ -183,3 +183,19 @@ def test_panda_chain_end_frames():
                               locked_joints=["panda_finger_joint1", "panda_finger_joint2"])
     assert arm.chain_end_frames()[:2] == ["panda_hand_tcp", "panda_hand"]
     assert not [f for f in arm.chain_end_frames() if "finger" in f]
+
+
+def test_console_table_stays_aligned_for_large_numbers(panda):
+    from masterhelper.app.cli import format_summary
+
+    _, _, _, summary, _ = panda
+    big = json.loads(json.dumps(summary))
+    big["arms"][0]["peak_abs_required_torque"] = [1.5e7] * 7
+    big["arms"][1]["peak_abs_torque"] = [123456.0] * 7
+    lines = format_summary(big).splitlines()
+    head = next(i for i, ln in enumerate(lines) if ln.strip().startswith("arm "))
+    table = lines[head:head + 3]
+    for column in ("peak required", "saturated [s]", "viol"):
+        start = table[0].index(column)
+        for row in table[1:]:
+            assert row[start - 1] == " " and row[start] != " ", (column, row)

@@ -262,6 +262,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     ref = reference_for(scenario)
     planned = reference_crossings(scenario, ref)
     if warn is not None:
+        for name, choice in ref.starts.items():
+            warn(choice.describe(name))
         for c in planned:
             warn(f"the planned reference crosses a joint limit: {c.describe()}")
     sim = simulator_for(scenario, allocator)
@@ -287,6 +289,10 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                           on_violation=scenario.on_violation, reference_crossings=planned,
                           stop_crossing=None if watch is None else watch.crossing)
     summary["payload_mass_kg"] = float(scenario.team.payload.mass)
+    if ref.starts:  # arms without ik_seed: the posture the planner chose
+        summary["ik_starts"] = {name: {"q": [float(x) for x in c.q], "start": c.label,
+                                       "tried": c.tried, "converged": c.converged}
+                                for name, c in ref.starts.items()}
     summary["provenance"] = provenance(scenario, command)
     files = []
     with staged_dir(out_dir) as tmp:

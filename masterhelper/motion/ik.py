@@ -108,7 +108,8 @@ def ik_failure(arm: Arm, target: pin.SE3, q: np.ndarray, time: float, start: str
     if distance > radius:
         cause = "reach"
         reason = (f"the {where} is {distance:.3f} m from the arm's first joint, out of its "
-                  f"reach (at most {radius:.3f} m); move the grasp, the base or the path")
+                  f"reach (at most {radius:.3f} m): the path leaves the arm's workspace; move "
+                  "the grasp, the base or the path")
     else:
         cause = "start"
         origin_text = start or "the arm's ik_seed (or the neutral posture)"
