@@ -3,7 +3,7 @@ folders): each case ends with exit code 2, one line on stderr naming the field a
 bad value, no traceback, and nothing written.
 
 Each case is a bundled scenario with textual edits, run in-process as
-``masterhelper run FILE --out DIR`` through :func:`masterhelper.app.cli.main`.
+``masterhelper run FILE --out DIR`` through :func:`masterhelper.cli.main`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from masterhelper.app.cli import main
+from masterhelper.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
@@ -71,7 +71,8 @@ CASES: dict[str, Bad] = {
         U, (waypoints("[{ xyz = [0.6, 0.0, 0.3], t = 0.0 }, { xyz = [0.6, 0.15, 0.45], "
                       "t = 2.0 }]"),),
         "trajectory.waypoints[1].t", "2.0", ("trajectory.duration",)),
-    "waypoints-bad-xyz": Bad(U, (waypoints('[{ xyz = [0.6, "x", 0.3] }, { xyz = [0.6, 0.1, 0.4] }]'),),
+    "waypoints-bad-xyz": Bad(U, (waypoints('[{ xyz = [0.6, "x", 0.3] }, '
+                                           '{ xyz = [0.6, 0.1, 0.4] }]'),),
                              "trajectory.waypoints[0].xyz", "[0.6, 'x', 0.3]",
                              ("expected 3 number",)),
     "waypoints-unknown-key": Bad(U, (waypoints("[{ xyz = [0.6, 0.0, 0.3], rp = [0, 0, 1] }, "
@@ -141,7 +142,8 @@ CASES: dict[str, Bad] = {
                               "tracking.tolerance_m", "-0.01", ("must be > 0",)),
     "tolerance-zero": Bad(U, (("[control]", "[tracking]\ntolerance_m = 0.0\n\n[control]"),),
                           "tracking.tolerance_m", "0.0", ("must be > 0",)),
-    "tolerance-not-numeric": Bad(U, (("[control]", '[tracking]\ntolerance_m = "1 cm"\n\n[control]'),),
+    "tolerance-not-numeric": Bad(U, (("[control]",
+                                      '[tracking]\ntolerance_m = "1 cm"\n\n[control]'),),
                                  "tracking.tolerance_m", "'1 cm'", ("expected a number",)),
     "unmet-tolerance-negative": Bad(U, (("[control]", "[tracking]\nunmet_tolerance_Nm = -1.0\n\n"
                                                       "[control]"),),

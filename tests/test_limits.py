@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from masterhelper.app.cli import main
+from masterhelper.cli import main
 from masterhelper.errors import InvalidValue, JointCountError
 from masterhelper.model.arm import Arm
 from masterhelper.model.limits import first_crossing, motion_limits

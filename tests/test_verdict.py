@@ -13,10 +13,10 @@ import pytest
 
 from masterhelper.app import scenario
 from masterhelper.app import sweep as sw
-from masterhelper.app.cli import main
 from masterhelper.app.runner import run
-from masterhelper.motion import plan
+from masterhelper.cli import main
 from masterhelper.model.arm import Arm
+from masterhelper.motion import plan
 
 from conftest import ROOT
 
@@ -55,7 +55,8 @@ def test_panda_case_is_not_followed_and_says_why(panda):
                for r in reasons), reasons
     # Its velocity violation is named: arm, joint, time, value, limit.
     velocity = [r for r in reasons if "arm 'right' joint panda_joint4: velocity" in r]
-    assert velocity and "beyond its limit 2.175 rad/s" in velocity[0] and "at t = 0.1" in velocity[0]
+    assert velocity and "beyond its limit 2.175 rad/s" in velocity[0]
+    assert "at t = 0.1" in velocity[0]
     assert summary["arms"][1]["max_velocity_ratio"] > 1.5
     assert summary["arms"][0]["min_position_margin_rad"] > 0
     # The console prints the verdict first, in one line; the reference check warned first.
@@ -146,22 +147,30 @@ def test_stop_on_violation_ends_the_run_at_the_crossing(tmp_path):
 
 # --------------------------------------------------------------- IK messages
 def test_ik_start_without_seed_is_chosen_and_said(ur5_pair):
-    """Without ik_seed the planner tries several starts and reports its choice."""
+    """Without ik_seed the planner starts IK from the neutral posture if it converges
+    there, else tries several starts and reports its choice."""
     import copy
+
+    from masterhelper.motion.ik_start import choose_start
 
     team = copy.copy(ur5_pair.team)
     arm = copy.copy(team.arms[0])
     arm.ik_seed_given = False
     team.arms = [arm, *team.arms[1:]]
-    times = np.arange(3) * 1e-3
-    ref = plan(team, ur5_pair.trajectory, times)
+    ref = plan(team, ur5_pair.trajectory, np.arange(3) * 1e-3)
     choice = ref.starts[arm.name]
-    assert choice.converged >= 1 and choice.tried >= choice.converged
-    text = choice.describe(arm.name)
-    assert text.startswith(f"arm {arm.name!r} has no ik_seed: IK from {choice.tried} starts")
-    assert "set ik_seed" in text
+    assert (choice.label, choice.tried) == ("neutral", 1)
+    assert choice.describe(arm.name).startswith(
+        f"arm {arm.name!r} has no ik_seed: IK from 1 start(s); chose the neutral start")
     target = ref.object_poses[0] * team.grasps[0]
     assert arm.tool_placement(ref.q[0][0]).isApprox(target, 1e-10)
+    # A target IK does not reach from the neutral posture (found by a seeded search):
+    # several starts, the choice said, and its solution on the target.
+    far = arm.tool_placement(np.array([1.177, -1.244, -2.991, 2.841, -1.21, -1.116]))
+    choice = choose_start(arm, far)
+    assert choice.tried > 1 and 1 <= choice.converged < choice.tried
+    assert choice.label != "neutral" and "farthest from a singularity" in choice.describe("a")
+    assert arm.tool_placement(choice.q).isApprox(far, 1e-10)
 
 
 def test_ik_failure_within_reach_blames_the_start(ur5):
@@ -186,7 +195,7 @@ def test_panda_chain_end_frames():
 
 
 def test_console_table_stays_aligned_for_large_numbers(panda):
-    from masterhelper.app.cli import format_summary
+    from masterhelper.cli.summary import format_summary
 
     _, _, _, summary, _ = panda
     big = json.loads(json.dumps(summary))

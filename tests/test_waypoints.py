@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from masterhelper.app import scenario
-from masterhelper.app.cli import main
+from masterhelper.cli import main
 from masterhelper.motion import MinimumJerk, Sinusoid, Trajectory, Waypoints
 from masterhelper.motion.timing import LinearTiming, MinimumJerkTiming
 

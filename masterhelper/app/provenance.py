@@ -20,7 +20,7 @@ from importlib import metadata
 from .. import __version__
 from ..motion.trajectories import TRAJECTORIES
 from .scenario import Scenario
-from .schema import SCHEMA
+from .schema import schema
 
 #: Distributions whose versions a result records.
 PACKAGES = ("pin", "numpy", "mujoco", "proxsuite", "meshcat", "example-robot-data",
@@ -49,8 +49,8 @@ def command_line(argv: Sequence[str] | None = None) -> str:
     return shlex.join(["masterhelper", *args])
 
 
-def _fill(table: dict, section: str) -> None:
-    for key, spec in SCHEMA[section].items():
+def _fill(table: dict, keys: dict) -> None:
+    for key, spec in keys.items():
         if key not in table and spec.default is not None and spec.kind != "table":
             table[key] = copy.deepcopy(spec.default)
 
@@ -64,33 +64,32 @@ def _absolute_robot(table: dict, scenario: Scenario) -> None:
 def resolved_scenario(scenario: Scenario) -> dict:
     """The scenario as a table holding every value it ran with (overrides applied,
     defaults written out, robot paths absolute); loadable by ``load_resolved``."""
+    sections = schema()  # the registries as they are now
     raw = copy.deepcopy(scenario.raw)
     raw["name"] = scenario.name
     raw.setdefault("description", scenario.description)
     for section in _SECTIONS:
-        table = raw.setdefault(section, {})
-        _fill(table, section)
-    control = raw["control"]
-    if scenario.robust in ("sliding", "adaptive"):
-        _fill(control.setdefault(scenario.robust, {}), f"control.{scenario.robust}")
-    if raw["plant"].get("engine") == "mujoco":
-        _fill(raw["plant"].setdefault("mujoco", {}), "plant.mujoco")
+        _fill(raw.setdefault(section, {}), sections[section])
+    variant = f"control.{scenario.robust}"
+    if variant in sections:  # the chosen robust variant's own table
+        _fill(raw["control"].setdefault(scenario.robust, {}), sections[variant])
+    engine = f"plant.{scenario.plant.engine}"
+    if engine in sections:  # the chosen engine's own table
+        _fill(raw["plant"].setdefault(scenario.plant.engine, {}), sections[engine])
     simulation = raw["simulation"]
     simulation.setdefault("duration", float(scenario.duration))
     simulation.setdefault("baumgarte", [float(x) for x in scenario.baumgarte])
     if "arms" in raw:
         for arm in raw["arms"]:
-            _fill(arm, "arms")
+            _fill(arm, sections["arms"])
             _absolute_robot(arm, scenario)
     if "ring" in raw:
-        _fill(raw["ring"], "ring")
+        _fill(raw["ring"], sections["ring"])
         _absolute_robot(raw["ring"], scenario)
     trajectory = raw["trajectory"]
-    cls = TRAJECTORIES.get(trajectory.get("type"))
-    if cls is not None:
-        for key, (_, default, _) in cls.KEYS.items():
-            if key not in trajectory and default is not None:
-                trajectory[key] = copy.deepcopy(default)
+    kind = trajectory.get("type")
+    if kind in TRAJECTORIES:
+        _fill(trajectory, TRAJECTORIES[kind].schema())
     return raw
 
 

@@ -199,7 +199,8 @@ def capacity_verdict(mass_kg: float, max_payload_kg: float | None, limiting: str
     """
     reasons = []
     if max_payload_kg is not None and mass_kg > max_payload_kg:
-        reasons.append(f"payload {mass_kg:.4g} kg above the capacity {max_payload_kg:.4g} kg "
-                       f"({limiting}): torque would be unmet")
+        where = f" ({limiting})" if limiting else ""
+        reasons.append(f"payload {mass_kg:.4g} kg above the capacity {max_payload_kg:.4g} kg"
+                       f"{where}: torque would be unmet")
     reasons += [f"the planned reference crosses a limit: {c.describe()}" for c in crossings]
     return Verdict(not reasons, reasons)

@@ -1,10 +1,12 @@
 """Choosing where inverse kinematics starts when an arm has no ``ik_seed``.
 
-Several starts are tried on the first tool target: the neutral posture, the
-middle of the joint ranges, and a few postures drawn (seeded) within them. Of
-those that converge, the planner keeps the one farthest from a singularity
-(largest smallest singular value of the task Jacobian), then farthest from the
-joint limits; the choice is reported (:class:`StartChoice`).
+The neutral posture is tried first on the first tool target: if IK converges
+from it, that is the start (what the planner always did, so arms that need no
+seed keep their motion). Otherwise the middle of the joint ranges and a few
+postures drawn (seeded) within them are tried, and of those that converge the
+planner keeps the one farthest from a singularity (largest smallest singular
+value of the task Jacobian), then farthest from the joint limits. The choice is
+reported (:class:`StartChoice`).
 """
 
 from __future__ import annotations
@@ -45,9 +47,11 @@ class StartChoice:
     def describe(self, arm: str) -> str:
         """One line: which posture was chosen and why."""
         q = ", ".join(f"{x:.3f}" for x in self.q)
-        return (f"arm {arm!r} has no ik_seed: IK from {self.tried} starts, {self.converged} "
-                f"converged; chose the {self.label} start (farthest from a singularity, "
-                f"sigma_min {self.sigma_min:.3g}): q = [{q}] rad (set ik_seed to fix it)")
+        why = ("it converged" if self.tried == 1 else
+               f"farthest from a singularity of the {self.converged} that converged, "
+               f"sigma_min {self.sigma_min:.3g}")
+        return (f"arm {arm!r} has no ik_seed: IK from {self.tried} start(s); chose the "
+                f"{self.label} start ({why}): q = [{q}] rad (set ik_seed to fix it)")
 
 
 def _starts(arm: Arm) -> list[tuple[str, np.ndarray]]:
@@ -80,12 +84,16 @@ def choose_start(arm: Arm, target: pin.SE3, time: float = 0.0) -> StartChoice:
     found = []
     starts = _starts(arm)
     first: IKError | None = None
-    for label, q0 in starts:
+    for k, (label, q0) in enumerate(starts):
         try:
             q = solve_ik(arm, target, q0, posture=q0, time=time)
         except IKError as exc:
             first = first or exc
             continue
+        if k == 0:  # the neutral posture converged: the planner's start as always
+            sigma = float(np.linalg.svd(arm.tool_jacobian(q)[arm.task_rows],
+                                        compute_uv=False)[-1])
+            return StartChoice(q, q0, label, 1, 1, sigma)
         sigma = float(np.linalg.svd(arm.tool_jacobian(q)[arm.task_rows], compute_uv=False)[-1])
         margin = np.minimum(q - lower, upper - q)
         margin = float(np.min(margin[np.isfinite(margin) & (np.abs(margin) < 1e6)], initial=1e6))

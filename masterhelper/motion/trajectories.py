@@ -3,22 +3,25 @@
 A trajectory gives, at time t, the world placement of O, its twist and its
 spatial acceleration, both in O (LOCAL), ``[linear; angular]``.
 
-Every trajectory is also a path and a timing (:mod:`masterhelper.motion.timing`):
+A trajectory is also a path and a timing (:mod:`masterhelper.motion.timing`):
 ``path(s)`` gives the placement at the path parameter s ∈ [0, 1] and its first
 two derivatives in s, ``timing.at(t)`` gives ``(s, ṡ, s̈)``, and the sample at t
 is their composition (twist ``= d1 ṡ``, acceleration ``= d2 ṡ² + d1 s̈``). A
-retimed motion keeps ``path`` and replaces ``timing``.
+retimed motion keeps ``path`` and replaces ``timing``. The bundled types all
+have both; a type that only defines :meth:`Trajectory.sample` cannot be retimed.
 
-Trajectory types are registered by name (:func:`register_trajectory`); the
-scenario schema, its documentation and the loader read :data:`TRAJECTORIES`,
-so a new type is one class with ``type_name``, ``KEYS`` and ``from_spec``
-plus the decorator.
+Trajectory types are registered by name (:func:`register_trajectory`); each
+declares its own ``[trajectory]`` keys (:meth:`Trajectory.schema`: ``type``,
+``duration`` and its ``KEYS``), which the scenario loader checks a table
+against (a key of another type is an unknown key) and the README documents.
+A new type is one class with ``type_name``, ``KEYS`` and ``from_spec`` plus the
+decorator.
 """
 
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
+from abc import ABC
 from collections.abc import Sequence
 from typing import ClassVar
 
@@ -26,37 +29,52 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidValue
+from ..keys import Key
+from ..registry import Registry
 from .timing import LinearTiming, MinimumJerkTiming, Timing
 
 #: Trajectory classes by their scenario ``trajectory.type``.
-TRAJECTORIES: dict[str, type[Trajectory]] = {}
+TRAJECTORIES: Registry[Trajectory] = Registry("trajectory type", "trajectory.type", "type_name")
 
 
 def register_trajectory(cls: type[Trajectory]) -> type[Trajectory]:
-    """Class decorator: make ``cls`` available as ``trajectory.type = cls.type_name``."""
-    TRAJECTORIES[cls.type_name] = cls
-    return cls
+    """Class decorator: make ``cls`` available as ``trajectory.type = cls.type_name``.
+
+    Raises:
+        DuplicateName: another type holds the name.
+    """
+    return TRAJECTORIES.register(cls)
 
 
 class Trajectory(ABC):
     """Desired motion of the object frame O in the world.
 
     Subclasses registered with :func:`register_trajectory` declare their
-    scenario keys in ``KEYS`` (name -> (schema kind, default, doc)) and
-    build themselves from the validated values in :meth:`from_spec`. A key
-    whose default is None is required for that type. They implement
-    :meth:`path` and set :attr:`timing`; :meth:`sample` composes the two
-    (a subclass may override it with a closed form that agrees).
+    scenario keys in ``KEYS`` and build themselves from the validated values in
+    :meth:`from_spec`. They define :meth:`path` and set :attr:`timing`, and
+    :meth:`sample` composes the two (a subclass may override it with a closed
+    form that agrees); or, giving no path, they define :meth:`sample` alone.
     """
 
     #: The scenario's ``trajectory.type`` of this class.
     type_name: ClassVar[str] = ""
-    #: Scenario keys of this type: name -> (kind as in the schema, default, doc).
-    KEYS: ClassVar[dict[str, tuple[str, object, str]]] = {}
+    #: One line for the README.
+    summary: ClassVar[str] = ""
+    #: Scenario keys of this type besides ``type`` and ``duration``.
+    KEYS: ClassVar[dict[str, Key]] = {}
+
+    @classmethod
+    def schema(cls) -> dict[str, Key]:
+        """Every key of a ``[trajectory]`` table of this type."""
+        names = " or ".join(f'"{n}"' for n in TRAJECTORIES)
+        return {"type": Key("str", None, names, required=True),
+                "duration": Key("float", None, "length of the motion [s]", required=True,
+                                positive=True),
+                **cls.KEYS}
 
     @classmethod
     def from_spec(cls, spec: dict, duration: float) -> Trajectory:
-        """Build from the validated ``[trajectory]`` table (keys of :data:`KEYS`)."""
+        """Build from the validated ``[trajectory]`` table (keys of :meth:`schema`)."""
         raise NotImplementedError
 
     #: Duration of the motion [s]; the trajectory holds its end pose afterwards.
@@ -64,7 +82,6 @@ class Trajectory(ABC):
     #: The path parameter as a function of time (``timing.duration == duration``).
     timing: Timing
 
-    @abstractmethod
     def path(self, s: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
         """Placement at the path parameter s and its derivatives in s.
 
@@ -76,7 +93,11 @@ class Trajectory(ABC):
             ``d1`` (O frame, LOCAL, ``[linear; angular]``, shape (6,) [m; rad]) and
             its derivative in s ``d2`` (shape (6,)), so that a timing s(t) gives
             twist ``d1 ṡ`` and acceleration ``d2 ṡ² + d1 s̈``.
+
+        Raises:
+            NotImplementedError: the type defines no path (only :meth:`sample`).
         """
+        raise NotImplementedError(f"trajectory type {self.type_name!r} defines no path(s)")
 
     def sample(self, t: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
         """Pose, twist and acceleration at time t: :meth:`path` composed with :attr:`timing`.
@@ -106,11 +127,12 @@ class Sinusoid(Trajectory):
     """
 
     type_name = "sinusoid"
+    summary = "translation c + A sin(omega (t - t0)) at a fixed orientation"
     KEYS = {
-        "center": ("placement", None, "sinusoid: placement at the zero crossing"),
-        "amplitude": ("vec3", None, "sinusoid: amplitude A in world axes [m]"),
-        "omega": ("float", None, "sinusoid: angular frequency [rad/s]"),
-        "t0": ("float", 0.0, "sinusoid: time of the zero crossing [s]"),
+        "center": Key("placement", None, "placement at the zero crossing", required=True),
+        "amplitude": Key("vec3", None, "amplitude A in world axes [m]", required=True),
+        "omega": Key("float", None, "angular frequency [rad/s]", required=True),
+        "t0": Key("float", 0.0, "time of the zero crossing [s]"),
     }
 
     @classmethod
@@ -167,9 +189,10 @@ class MinimumJerk(Trajectory):
     """
 
     type_name = "min-jerk"
+    summary = "minimum-jerk move in SE(3) along the geodesic from start to goal"
     KEYS = {
-        "start": ("placement", None, "min-jerk: placement at t = 0"),
-        "goal": ("placement", None, "min-jerk: placement at t = duration"),
+        "start": Key("placement", None, "placement at t = 0", required=True),
+        "goal": Key("placement", None, "placement at t = duration", required=True),
     }
 
     @classmethod

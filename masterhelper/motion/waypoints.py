@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidValue
+from ..keys import Key
 from .timing import LinearTiming, MinimumJerkTiming
 from .trajectories import Trajectory, register_trajectory
 
@@ -162,13 +163,14 @@ class Waypoints(Trajectory):
     """
 
     type_name = "waypoints"
+    summary = "the object through placements, C² in position and rotation (cubic splines)"
     KEYS = {
-        "waypoints": ("any", None, "waypoints: object placements [{ xyz = [x, y, z] m, rpy = "
-                      "[r, p, y] rad, t = time s }, ...], two or more; t for all (first 0, "
-                      "increasing, last = duration) or none"),
-        "timing": ("str", "auto", "waypoints: \"min-jerk\" (rest to rest over duration along "
-                   "the chord-length path), \"times\" (each waypoint at its t), or \"auto\" "
-                   "(\"times\" when times are given)"),
+        "waypoints": Key("any", None, "object placements [{ xyz = [x, y, z] m, rpy = [r, p, y] "
+                         "rad, t = time s }, ...], two or more; t for all (first 0, increasing, "
+                         "last = duration) or none", required=True),
+        "timing": Key("str", "auto", "\"min-jerk\" (rest to rest over duration along the "
+                      "chord-length path), \"times\" (each waypoint at its t), or \"auto\" "
+                      "(\"times\" when times are given)"),
     }
 
     @classmethod
