@@ -116,11 +116,26 @@ def test_every_robust_variant_runs_within_limits_and_rejects_bad_keys(variant, t
 
 
 # ------------------------------------------------------- trajectory types
+#: ``[trajectory]`` tables of the types no bundled scenario uses (put into ur5_pair_box).
+TRAJECTORY_EXAMPLES = {
+    "waypoints": 'type = "waypoints"\nduration = 3.0\n'
+                 'waypoints = [{ xyz = [0.6, 0.0, 0.3] }, { xyz = [0.6, 0.15, 0.45] }]\n',
+}
+
+
 @pytest.mark.parametrize("kind", list(TRAJECTORIES))
-def test_every_trajectory_type_rejects_another_types_keys_in_one_line(kind):
+def test_every_trajectory_type_rejects_another_types_keys_in_one_line(kind, tmp_path):
     mine = set(TRAJECTORIES[kind].schema())
     foreign = next(k for other in TRAJECTORIES.values() for k in other.KEYS if k not in mine)
-    sc = load("paper_planar" if kind == "sinusoid" else "ur5_pair_box")
+    if kind in TRAJECTORY_EXAMPLES:
+        text = (ROOT / "scenarios" / "ur5_pair_box.toml").read_text()
+        start, end = text.index("[trajectory]"), text.index("[control]")
+        path = tmp_path / f"{kind}.toml"
+        path.write_text(text[:start] + "[trajectory]\n" + TRAJECTORY_EXAMPLES[kind] + "\n"
+                        + text[end:])
+        sc = load(path)
+    else:
+        sc = load("paper_planar" if kind == "sinusoid" else "ur5_pair_box")
     assert sc.trajectory.type_name == kind
     with pytest.raises(ScenarioError) as err:
         load(sc.path, {f"trajectory.{foreign}": {"xyz": [0.0, 0.0, 0.0]}})
