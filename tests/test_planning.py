@@ -91,7 +91,7 @@ def test_out_of_reach_raises_the_same_ik_error(ur5_pair, compiled):
     assert exc.value.residual == pytest.approx(ref.value.residual, rel=1e-6)
     assert exc.value.residual > 1e-3
     assert str(exc.value).split("residual")[0] == str(ref.value).split("residual")[0]
-    assert "workspace" in str(exc.value)
+    assert "tool target" in str(exc.value) and "reach" in str(exc.value)
 
 
 @pytest.mark.parametrize("compiled", [True, False])

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..control.allocator import allocator_names
 from ..errors import close_matches
+from ..model.limits import LimitCrossing, motion_limits
 from ..motion.planning import Reference, plan_once
 from .assemble import reference_for
 from .capacity_eval import (
@@ -42,6 +43,7 @@ from .capacity_search import Capacity, capacity, subsample
 from .order import OrderSearch, best_order, reordered, resolve_order
 from .outputs import write_bytes
 from .scenario import Scenario
+from .verdict import capacity_verdict
 
 __all__ = ["LIMIT_TOL", "TOLERANCE", "UNMET_TOL", "Capacity", "CapacityError", "CapacityReport",
            "Evaluator", "OrderSearch", "Violation", "best_order", "capacity", "check_allocators",
@@ -59,10 +61,30 @@ class CapacityReport:
     search: OrderSearch | None = None
     wall_time_s: float = 0.0
     files: list[Path] = field(default_factory=list)
+    #: The scenario's payload mass [kg] (what ``followed`` is judged at).
+    mass_kg: float = 0.0
+    #: The planned reference's joint velocity and position limit crossings.
+    reference_crossings: list[LimitCrossing] = field(default_factory=list)
+
+    def verdicts(self) -> dict:
+        """Per allocator, the predicted verdict of a run at the scenario's mass."""
+        out = {}
+        for n, c in self.results.items():
+            where = "" if c.limiting is None else \
+                f"first failing above it at t = {c.limiting.t:.4g} s, {c.limiting.arm}, " \
+                f"{c.limiting.joint}"
+            out[n] = capacity_verdict(self.mass_kg, c.max_payload_kg, where,
+                                      self.reference_crossings)
+        return out
 
     def as_json(self) -> dict:
+        verdicts = self.verdicts()
         out = {"scenario": self.scenario, "tolerance": self.tolerance,
-               "allocators": {n: c.as_json() for n, c in self.results.items()},
+               "scenario_mass_kg": self.mass_kg,
+               "allocators": {n: {**c.as_json(), "followed": verdicts[n].followed,
+                                  "followed_reasons": verdicts[n].reasons}
+                              for n, c in self.results.items()},
+               "reference_limits": [c.as_json() for c in self.reference_crossings],
                "order": list(self.order)}
         if self.search is not None:
             out["order_search"] = self.search.as_json()
@@ -117,21 +139,30 @@ def evaluate(scenario: Scenario, allocators: Sequence[str] | None = None, *,
     else:
         chosen = [a.name for a in scenario.team.arms]
     results = {n: capacity(scenario, ref, n, chosen, tolerance=tolerance) for n in names}
+    crossings = []
+    for i, arm in enumerate(scenario.team.arms):
+        crossings += motion_limits(arm, ref.times, ref.q[i], ref.v[i])[1]
     return CapacityReport(scenario.name, tolerance, list(chosen), results, search,
-                          time.perf_counter() - start)
+                          time.perf_counter() - start, mass_kg=float(scenario.team.payload.mass),
+                          reference_crossings=crossings)
 
 
 def format_table(report: CapacityReport) -> str:
     """The capacities as a table a person can read."""
     lines = [f"{report.scenario}: payload capacity along the reference, cascade order "
              f"{' > '.join(report.order)} (tolerance {100 * report.tolerance:g} %)",
-             f"  {'allocator':<16} {'max payload [kg]':>16}  {'limiting (t, arm, joint)':<44}",
+             f"  {'allocator':<16} {'max payload [kg]':>16}  {'limiting (t, arm, joint)':<44}  "
+             f"followed at {report.mass_kg:g} kg",
              ]
+    verdicts = report.verdicts()
     for name, c in report.results.items():
         kg = "unbounded" if c.max_payload_kg is None else f"{c.max_payload_kg:.4g}"
         lim = "—" if c.limiting is None else \
             f"t = {c.limiting.t:.3f} s, {c.limiting.arm}, {c.limiting.joint}"
-        lines.append(f"  {name:<16} {kg:>16}  {lim:<44}")
+        lines.append(f"  {name:<16} {kg:>16}  {lim:<44}  "
+                     f"{'yes' if verdicts[name].followed else 'NO'}")
+    for crossing in report.reference_crossings:
+        lines.append(f"  the planned reference crosses a limit: {crossing.describe()}")
     s = report.search
     if s is not None:
         def kg(x):

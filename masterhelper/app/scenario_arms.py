@@ -9,7 +9,7 @@ import re
 import numpy as np
 import pinocchio as pin
 
-from ..errors import FrameNotFound, InvalidValue, MasterHelperError, ShapeError
+from ..errors import FrameNotFound, InvalidValue, MasterHelperError, ShapeError, close_matches
 from ..model.arm import LIMIT_COORDINATES, Arm
 from .checker import TableChecker, join_key
 from .schema import CORE
@@ -59,22 +59,18 @@ class ArmBuilder(TableChecker):
                 "name": f"arm{i + 1}", "robot": ring["robot"], "tool_frame": ring["tool_frame"],
                 "base": base, "grasp": grasp, "torque_limit": limit,
                 "limit_coordinates": "joint", "kp": ring["kp"], "kd": ring["kd"],
-                "ik_seed": ring["ik_seed"], "locked_joints": ring["locked_joints"]}))
+                "ik_seed": ring["ik_seed"], "locked_joints": ring["locked_joints"],
+                "velocity_limit": ring["velocity_limit"],
+                "position_limit": ring["position_limit"]}))
         return specs
 
     def arm(self, spec: dict, key: str, world: dict) -> Arm:
         robot = spec["robot"]
         looks_like_path = robot.endswith(".urdf") or "/" in robot or os.sep in robot
         source = str((self.path.parent / robot).resolve()) if looks_like_path else robot
-        limit = spec["torque_limit"]
-        if not (isinstance(limit, str) or isinstance(limit, list)):
-            self.fail(join_key(key, "torque_limit"),
-                      f"expected a list of numbers, \"urdf\" or \"none\", got {limit!r}")
-        if isinstance(limit, list):
-            limit = self.numbers(limit, join_key(key, "torque_limit"))
-        elif limit not in ("urdf", "none"):
-            self.fail(join_key(key, "torque_limit"),
-                      f"expected a list of numbers, \"urdf\" or \"none\", got {limit!r}")
+        limit = self.limit(spec["torque_limit"], join_key(key, "torque_limit"))
+        velocity = self.limit(spec["velocity_limit"], join_key(key, "velocity_limit"))
+        position = self.limit(spec["position_limit"], join_key(key, "position_limit"), pairs=True)
         coords = spec["limit_coordinates"]
         if coords not in LIMIT_COORDINATES:
             self.fail(join_key(key, "limit_coordinates"),
@@ -88,7 +84,8 @@ class ArmBuilder(TableChecker):
                       f"expected a list of joint names or a table name = value, got {locked!r}")
         kwargs = dict(name=spec["name"], tool_frame=spec["tool_frame"], base_placement=spec["base"],
                       torque_limit=limit, limit_coordinates=coords, planar=world["planar"],
-                      gravity=world["gravity"], ik_seed=spec["ik_seed"], locked_joints=locked)
+                      gravity=world["gravity"], ik_seed=spec["ik_seed"], locked_joints=locked,
+                      velocity_limit=velocity, position_limit=position)
         for gain in ("kp", "kd"):
             if spec[gain] < 0:
                 self.fail(join_key(key, gain), f"gains must be >= 0, got {spec[gain]!r}")
@@ -104,6 +101,23 @@ class ArmBuilder(TableChecker):
             reason += f": {spec[name]!r}"
         self.fail(k, reason)
 
+    def limit(self, value, key: str, pairs: bool = False):
+        """A per-joint limit's value: "urdf", "none" or a list of numbers (``pairs``: each
+        entry a number or a [lower, upper] pair); the lengths are the Arm's to check."""
+        words = "a list of [lower, upper] pairs or numbers" if pairs else "a list of numbers"
+        if isinstance(value, str):
+            if value not in ("urdf", "none"):
+                hint = close_matches(value, ("urdf", "none"))
+                sug = f"; did you mean {hint[0]!r}?" if hint else ""
+                self.fail(key, f"expected {words}, \"urdf\" or \"none\", got {value!r}{sug}")
+            return value
+        if not isinstance(value, list):
+            self.fail(key, f"expected {words}, \"urdf\" or \"none\", got {value!r}")
+        if pairs:
+            return [self.numbers(x, f"{key}[{i}]") if isinstance(x, list)
+                    else self.number(x, f"{key}[{i}]") for i, x in enumerate(value)]
+        return self.numbers(value, key)
+
 
 def arm_key(default: str, exc: MasterHelperError, specs: list[tuple[str, dict]]) -> str:
     """The scenario key of an arm's error: ``arms[i].<key>`` for a field the Arm or
@@ -112,9 +126,9 @@ def arm_key(default: str, exc: MasterHelperError, specs: list[tuple[str, dict]])
     if isinstance(exc, FrameNotFound) and exc.arm in names:
         return join_key(names[exc.arm], "tool_frame")
     if isinstance(exc, InvalidValue):
-        found = re.fullmatch(r"arm '(.*)'\.(\w+)", exc.field)
+        found = re.fullmatch(r"arm '(.*)'\.(\w+)((?:\[\d+\])?)", exc.field)
         if found and found.group(1) in names and found.group(2) in CORE["arms"]:
-            return join_key(names[found.group(1)], found.group(2))
+            return join_key(names[found.group(1)], found.group(2)) + found.group(3)
     if len(specs) == 1 and default == specs[0][0]:
         return join_key(default, "robot")
     return default

@@ -59,7 +59,8 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
           out_dir: str | os.PathLike | None = None, sets: dict | None = None,
           seeds: int | None = None, allocators: Sequence[str] | None = None,
           plan: Plan | None = None, progress: Callable[[int, int], None] | None = None,
-          should_stop: Callable[[], bool] | None = None, command: str = "") -> SweepResult:
+          should_stop: Callable[[], bool] | None = None, command: str = "",
+          overwrite: bool = False) -> SweepResult:
     """Run every point of a sweep on a Dask cluster; write results.csv, sweep.json, sweep.png.
 
     Args:
@@ -71,6 +72,8 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
         should_stop: Polled while waiting; True cancels the points not finished
             and keeps the finished rows (``interrupted``).
         command: The command line, recorded in sweep.json.
+        overwrite: Discard the rows already in ``out_dir`` (of this sweep or another)
+            and compute every point; else they are reused (another sweep's: refused).
 
     Returns:
         The :class:`SweepResult`. Points already in ``out_dir/results.csv`` (from
@@ -83,7 +86,7 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
     plan = plan or plan_sweep(scenario, grids, sets=sets, seeds=seeds, allocators=allocators)
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"{plan.name}-sweep"
     check_writable(out, create=True)
-    previous = resume_rows(out, plan)
+    previous = resume_rows(out, plan, overwrite)
     out.mkdir(exist_ok=True)
     keys = plan.keys
     by_ident = {p.ident: p for p in plan.points}
@@ -164,6 +167,7 @@ def sweep(scenario: str | os.PathLike, grids: Sequence[str | Grid], *, client,
     info.update({"status": "interrupted" if interrupted else "complete",
                  "done": len(rows), "computed": computed, "reused": reused,
                  "incomplete_points": sum(r.get("complete") != "true" for r in ordered),
+                 "not_followed_points": sum(r.get("followed") != "true" for r in ordered),
                  "wall_time_s": time.perf_counter() - start})
     files.append(write_json(out / "sweep.json", info))
     return SweepResult(out, ordered, files, computed, reused, interrupted,

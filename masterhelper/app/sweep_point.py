@@ -12,7 +12,8 @@ from ..motion.planning import plan_once
 from .runner import run
 from .scenario import load
 
-_SUMMARY_COLUMNS_SKIPPED = ("scenario", "allocator", "complete", "stop_reason", "wall_time_s")
+_SUMMARY_COLUMNS_SKIPPED = ("scenario", "allocator", "complete", "followed", "followed_reasons",
+                            "stop_reason", "wall_time_s", "provenance", "limits")
 
 def flatten(obj, prefix: str = "") -> dict:
     """Numbers of a summary.json, under dotted names.
@@ -53,10 +54,12 @@ def run_point(scenario: str | os.PathLike, overrides: dict, allocator: str | Non
         allocator: Allocator name; the scenario's if None.
 
     Returns:
-        ``{"allocator", "complete", "stop_reason", "wall_time_s", **flatten(summary)}``:
-        ``wall_time_s`` is the point's whole time (load, plan, simulate, write)
-        [s]; a point that fails (a bad value, IK) has ``complete`` False, its
-        reason in ``stop_reason`` and no summary numbers.
+        ``{"allocator", "complete", "followed", "followed_reasons", "stop_reason",
+        "wall_time_s", **flatten(summary)}``: ``wall_time_s`` is the point's whole
+        time (load, plan, simulate, write) [s]; ``followed_reasons`` the verdict's
+        reasons joined by " | "; a point that fails (a bad value, IK) has
+        ``complete`` and ``followed`` False, its reason in ``stop_reason`` and no
+        summary numbers.
     """
     start = time.perf_counter()
     try:
@@ -66,10 +69,13 @@ def run_point(scenario: str | os.PathLike, overrides: dict, allocator: str | Non
         with tempfile.TemporaryDirectory(prefix="masterhelper-point-") as tmp, plan_once():
             summary = run(sc, Path(tmp) / "run", allocator, plots=False, replay=False).summary
     except MasterHelperError as exc:
-        return {"allocator": allocator or "", "complete": False,
-                "stop_reason": one_line(f"{type(exc).__name__}: {exc}"),
+        reason = one_line(f"{type(exc).__name__}: {exc}")
+        return {"allocator": allocator or "", "complete": False, "followed": False,
+                "followed_reasons": f"the point failed: {reason}", "stop_reason": reason,
                 "wall_time_s": time.perf_counter() - start}
     row = {"allocator": summary["allocator"], "complete": bool(summary["complete"]),
+           "followed": bool(summary["followed"]),
+           "followed_reasons": " | ".join(summary["followed_reasons"]),
            "stop_reason": summary.get("stop_reason", ""),
            "wall_time_s": time.perf_counter() - start}
     row.update(flatten({k: v for k, v in summary.items() if k not in _SUMMARY_COLUMNS_SKIPPED}))

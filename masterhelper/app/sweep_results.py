@@ -7,16 +7,17 @@ import csv
 import io
 import json
 import os
-import platform
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .outputs import OutputError
+from .provenance import package_versions
 from .sweep_plan import Plan, Point, cell
 from .sweep_point import one_line
 
 #: Columns every row has, after the swept keys.
-POINT_COLUMNS = ("seed", "allocator", "complete", "stop_reason", "wall_time_s", "worker")
+POINT_COLUMNS = ("seed", "allocator", "complete", "followed", "followed_reasons", "stop_reason",
+                 "wall_time_s", "worker")
 
 #: stop_reason prefix of a point lost with its workers (recomputed on resume).
 LOST = "worker lost: "
@@ -63,6 +64,11 @@ class SweepResult:
     def incomplete(self) -> int:
         return sum(r.get("complete") != "true" for r in self.rows)
 
+    @property
+    def not_followed(self) -> int:
+        """Rows whose run was not followed (``followed`` false, failed points included)."""
+        return sum(r.get("followed") != "true" for r in self.rows)
+
 
 def row_of(future, point: Point, keys: list[str]) -> dict[str, str]:
     """A finished future as a results.csv row (cells); a failure is a row with its reason."""
@@ -87,21 +93,15 @@ def row_of(future, point: Point, keys: list[str]) -> dict[str, str]:
 
 
 def versions() -> dict:
-    from importlib import metadata
-
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("masterhelper", "pin", "numpy", "dask", "distributed", "matplotlib"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
+    """The package versions a sweep records (:func:`.provenance.package_versions`)."""
+    return package_versions()
 
 
-def resume_rows(out: Path, plan: Plan) -> list[dict[str, str]]:
-    """Rows of a previous run of this sweep in ``out`` (fails if it holds another sweep)."""
+def resume_rows(out: Path, plan: Plan, overwrite: bool = False) -> list[dict[str, str]]:
+    """Rows of a previous run of this sweep in ``out`` (fails if it holds another sweep);
+    none with ``overwrite`` (the sweep starts afresh and replaces them)."""
     info_path, csv_path = out / "sweep.json", out / "results.csv"
-    if not csv_path.is_file():
+    if overwrite or not csv_path.is_file():
         return []
     try:
         old = json.loads(info_path.read_text()).get("identity")
@@ -109,5 +109,6 @@ def resume_rows(out: Path, plan: Plan) -> list[dict[str, str]]:
         old = None
     if old != plan.identity():
         raise OutputError(str(out), "holds results of another sweep (scenario, --set, grid "
-                          "keys or --seeds differ, or no sweep.json); choose another --out")
+                          "keys or --seeds differ, or no sweep.json); choose another --out, "
+                          "or give --overwrite to replace them")
     return read_results(csv_path)

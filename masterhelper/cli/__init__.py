@@ -1,9 +1,11 @@
 """The ``masterhelper`` command line: one module per command (``add_parser(sub)`` and
 ``run(args) -> int``), the shared parts in :mod:`.common`.
 
-Exit codes: 0 success, 1 a check failed (``verify`` above tolerance, a run
-that diverged or was interrupted), 2 bad input (one line on stderr, no
-traceback, nothing written).
+Exit codes: 0 success, 1 a check failed (``verify`` above tolerance, ``check``
+finding the reference beyond a joint limit, a run that diverged or was
+interrupted, ``run --strict`` not followed), 2 bad input (one line on stderr,
+no traceback, nothing written; an output folder that already holds results,
+unless ``--overwrite``).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import os
 import sys
 
 from .. import __version__
+from ..app.provenance import command_line
 from ..errors import MasterHelperError
 from . import capacity, check, compare, demo, replay, run, scenarios, sweep, verify
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
@@ -61,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.command_line = command_line(argv)
     if args.command is None:
         parser.print_help()
         return EXIT_BAD_INPUT

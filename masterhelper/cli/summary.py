@@ -2,22 +2,36 @@
 
 from __future__ import annotations
 
+from ..app.verdict import Verdict
+
 
 def format_summary(s: dict) -> str:
-    """A summary.json as a table a person can read."""
-    lines = [f"{s['scenario']} — allocator {s['allocator']}, {s['duration_s']:g} s simulated "
-             f"(control {1e3 * s['control_dt_s']:g} ms, sim {1e3 * s['sim_dt_s']:g} ms) "
-             f"in {s['wall_time_s']:.2f} s" + ("" if s.get("complete", True) else " [INCOMPLETE]")]
-    header = f"  {'arm':<10} {'role':<7} {'limit [N m]':<24} {'peak |tau|':<24} " \
-             f"{'peak required':<24} {'saturated [s]':<20} viol"
-    lines.append(header)
-    for a in s["arms"]:
-        def fmt(xs):
-            return "—" if xs is None else " ".join(f"{x:.0f}" for x in xs)
-        sat = " ".join(f"{x:.2f}" for x in a["saturated_time_s"])
-        lines.append(f"  {a['name']:<10} {a['role']:<7} {fmt(a['torque_limit']):<24} "
-                     f"{fmt(a['peak_abs_torque']):<24} {fmt(a['peak_abs_required_torque']):<24} "
-                     f"{sat:<20} {a['max_limit_violation']:.1e}")
+    """A summary.json as a table a person can read: the verdict first, in one line;
+    the arm table's columns as wide as their widest cell."""
+    lines = []
+    if "followed" in s:
+        lines.append(Verdict(s["followed"], s.get("followed_reasons", [])).line())
+    lines.append(f"{s['scenario']} — allocator {s['allocator']}, {s['duration_s']:g} s simulated "
+                 f"(control {1e3 * s['control_dt_s']:g} ms, sim {1e3 * s['sim_dt_s']:g} ms) "
+                 f"in {s['wall_time_s']:.2f} s" + ("" if s.get("complete", True)
+                                                  else " [INCOMPLETE]"))
+
+    def fmt(xs):
+        return "—" if xs is None else " ".join(f"{x:.0f}" for x in xs)
+
+    def ratio(a):
+        r = a.get("max_velocity_ratio")
+        return "—" if r is None else f"{r:.2f}"
+
+    head = ["arm", "role", "limit [N m]", "peak |tau|", "peak required", "saturated [s]",
+            "viol", "|v|/limit"]
+    rows = [[a["name"], a["role"], fmt(a["torque_limit"]), fmt(a["peak_abs_torque"]),
+             fmt(a["peak_abs_required_torque"]),
+             " ".join(f"{x:.2f}" for x in a["saturated_time_s"]),
+             f"{a['max_limit_violation']:.1e}", ratio(a)] for a in s["arms"]]
+    widths = [max(len(h), *(len(r[c]) for r in rows)) for c, h in enumerate(head)]
+    for r in [head] + rows:
+        lines.append("  " + " ".join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip())
     t, c, w = s["tracking"], s["constraint"], s["internal_wrench"]
     lines.append(f"  tracking: max {1e3 * t['max_position_error_m']:.4g} mm, "
                  f"rms {1e3 * t['rms_position_error_m']:.4g} mm, "

@@ -2,7 +2,10 @@
 
 from .ik import solve_ik
 from .planning import PlanCache, Reference, joint_rates, plan, plan_once
+from .timing import LinearTiming, MinimumJerkTiming, Timing
 from .trajectories import TRAJECTORIES, MinimumJerk, Sinusoid, Trajectory, register_trajectory
+from .waypoints import Waypoints
 
-__all__ = ["TRAJECTORIES", "MinimumJerk", "PlanCache", "Reference", "Sinusoid", "Trajectory",
-           "joint_rates", "plan", "plan_once", "register_trajectory", "solve_ik"]
+__all__ = ["TRAJECTORIES", "LinearTiming", "MinimumJerk", "MinimumJerkTiming", "PlanCache",
+           "Reference", "Sinusoid", "Timing", "Trajectory", "Waypoints", "joint_rates", "plan",
+           "plan_once", "register_trajectory", "solve_ik"]

@@ -24,7 +24,7 @@ import hashlib
 import threading
 from collections import OrderedDict
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -34,6 +34,7 @@ from ..model.arm import Arm
 from ..model.team import Team
 from ..native import _cascade
 from .ik import DAMPING, MAX_ITER, MAX_STEP, TOL, position_limits, solve_ik
+from .ik_start import choose_start
 from .trajectories import Trajectory
 
 #: Above this condition number of the task Jacobian, :func:`joint_rates` damps.
@@ -61,6 +62,9 @@ class Reference:
     q: list
     v: list
     a: list
+    #: Arm name -> the start IK chose for an arm without ik_seed
+    #: (:class:`~masterhelper.motion.ik_start.StartChoice`).
+    starts: dict = field(default_factory=dict)
 
     def arm_sample(self, i: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q_d, v_d, a_d)`` of arm i at sample k."""
@@ -91,7 +95,9 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
     their spare freedom with a null-space posture term ``N z``,
     ``z = -posture_gain (q_d ⊖ ik_seed)``, in the rates (``ż = -posture_gain q̇_d``
     in the accelerations), and carry it into the next sample's IK guess so that
-    ``q_d`` follows its own rates.
+    ``q_d`` follows its own rates. An arm without a given ``ik_seed`` starts
+    from the best of several IK starts (:func:`~masterhelper.motion.ik_start.choose_start`,
+    recorded in ``Reference.starts``), which then also serves as its posture.
 
     Args:
         team: The team (grasps give each tool's target).
@@ -123,15 +129,21 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
             cache.put(("path", path_key), samples)
     poses, twists, accs = samples
     qs, vs, as_ = [], [], []
+    starts = {}
     for arm, grasp in zip(team.arms, team.grasps):
-        key = ("arm", arm_key(arm, grasp), path_key, settings) if cache is not None else None
+        seed = arm.ik_seed
+        if not arm.ik_seed_given and len(times):  # several starts; the posture follows
+            starts[arm.name] = choose_start(arm, poses[0] * grasp, float(times[0]))
+            seed = starts[arm.name].q
+        key = (("arm", arm_key(arm, grasp), np.asarray(seed, dtype=float).tobytes(), path_key,
+                settings) if cache is not None else None)
         planned = cache.get(key) if cache is not None else None
         if planned is None:
             if compiled:
-                planned = _plan_arm_compiled(arm, grasp, times, poses, twists, accs,
+                planned = _plan_arm_compiled(arm, grasp, seed, times, poses, twists, accs,
                                              max_joint_step, posture_gain)
             else:
-                planned = _plan_arm_python(arm, grasp, times, poses, twists, accs,
+                planned = _plan_arm_python(arm, grasp, seed, times, poses, twists, accs,
                                            max_joint_step, posture_gain)
             if cache is not None:
                 cache.put(key, planned)
@@ -140,7 +152,7 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
         vs.append(V)
         as_.append(A)
     return Reference(times, [pin.SE3(p) for p in poses], twists.copy(), accs.copy(),
-                     qs, vs, as_)
+                     qs, vs, as_, starts)
 
 
 def _sample(trajectory: Trajectory, times: np.ndarray
@@ -160,14 +172,15 @@ def _jump_error(arm: Arm, t: float, jump: float) -> IKError:
                    "IK branch or a singularity); sample more finely or check ik_seed")
 
 
-def _plan_arm_python(arm: Arm, grasp: pin.SE3, times: np.ndarray, poses: list,
-                     twists: np.ndarray, accs: np.ndarray, max_joint_step: float,
+def _plan_arm_python(arm: Arm, grasp: pin.SE3, seed: np.ndarray, times: np.ndarray,
+                     poses: list, twists: np.ndarray, accs: np.ndarray, max_joint_step: float,
                      posture_gain: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One arm's ``(q_d, v_d, a_d)``, shapes (N, nq), (N, nv), (N, nv): the specification
-    of ``_cascade.plan_arm``."""
+    """One arm's ``(q_d, v_d, a_d)``, shapes (N, nq), (N, nv), (N, nv), from ``seed``
+    (the first IK start and the redundant arm's posture, shape (nq,)): the
+    specification of ``_cascade.plan_arm``."""
     rows = arm.task_rows
     redundant = arm.nv > len(rows)
-    q_prev, null_rate = arm.ik_seed, np.zeros(arm.nv)
+    q_prev, null_rate = seed, np.zeros(arm.nv)
     Q = np.empty((len(times), arm.nq))
     V = np.empty((len(times), arm.nv))
     A = np.empty((len(times), arm.nv))
@@ -175,7 +188,8 @@ def _plan_arm_python(arm: Arm, grasp: pin.SE3, times: np.ndarray, poses: list,
         guess = q_prev
         if k and redundant:
             guess = pin.integrate(arm.model, q_prev, (t - times[k - 1]) * null_rate)
-        q = solve_ik(arm, poses[k] * grasp, guess, posture=arm.ik_seed, time=float(t))
+        q = solve_ik(arm, poses[k] * grasp, guess, posture=seed, time=float(t),
+                     start="the previous sample's solution" if k else "")
         jump = float(np.max(np.abs(pin.difference(arm.model, q_prev, q)))) if k else 0.0
         if jump > max_joint_step:
             raise _jump_error(arm, float(t), jump)
@@ -185,7 +199,7 @@ def _plan_arm_python(arm: Arm, grasp: pin.SE3, times: np.ndarray, poses: list,
         v = joint_rates(J, nu_tool[rows])
         if redundant:
             N = np.eye(arm.nv) - np.linalg.pinv(J) @ J
-            null_rate = N @ (-posture_gain * pin.difference(arm.model, arm.ik_seed, q))
+            null_rate = N @ (-posture_gain * pin.difference(arm.model, seed, q))
             v = v + null_rate
         a = joint_rates(J, (a_tool - arm.tool_drift(q, v))[rows])
         if redundant:
@@ -195,9 +209,10 @@ def _plan_arm_python(arm: Arm, grasp: pin.SE3, times: np.ndarray, poses: list,
     return Q, V, A
 
 
-def _plan_arm_compiled(arm: Arm, grasp: pin.SE3, times: np.ndarray, poses: list,
-                       twists: np.ndarray, accs: np.ndarray, max_joint_step: float,
-                       posture_gain: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _plan_arm_compiled(arm: Arm, grasp: pin.SE3, seed: np.ndarray, times: np.ndarray,
+                       poses: list, twists: np.ndarray, accs: np.ndarray,
+                       max_joint_step: float, posture_gain: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_plan_arm_python` in one call of ``_cascade.plan_arm`` (src/ik.cpp)."""
     n = len(times)
     Q, V, A = np.empty((n, arm.nq)), np.empty((n, arm.nv)), np.empty((n, arm.nv))
@@ -208,9 +223,13 @@ def _plan_arm_compiled(arm: Arm, grasp: pin.SE3, times: np.ndarray, poses: list,
         arm.model, arm.tool_frame_id, np.asarray(arm.task_rows, dtype=np.int64),
         np.ascontiguousarray(grasp.homogeneous), rotations, translations,
         np.ascontiguousarray(twists), np.ascontiguousarray(accs), times,
-        np.ascontiguousarray(arm.ik_seed, dtype=float), lower, upper, TOL, MAX_ITER, DAMPING,
+        np.ascontiguousarray(seed, dtype=float), lower, upper, TOL, MAX_ITER, DAMPING,
         MAX_STEP, float(max_joint_step), float(posture_gain), MAX_CONDITION, Q, V, A)
     if status == _cascade.PLAN_NO_CONVERGENCE:
+        # The Python solver from the same start fails the same way, and says why.
+        guess = seed if k == 0 else Q[k - 1]
+        solve_ik(arm, poses[k] * grasp, guess, posture=seed, time=float(times[k]),
+                 start="the previous sample's solution" if k else "")
         raise IKError(arm.name, float(times[k]), float(value))
     if status == _cascade.PLAN_JUMP:
         raise _jump_error(arm, float(times[k]), float(value))
