@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import IKError, MasterHelperError, ScenarioError, close_matches
+from ..ros2 import cli as ros2_cli
 from .capacity import add_parser as add_capacity_parser
 from .capacity import cmd_capacity
 from .sweep import add_parser as add_sweep_parser
@@ -127,6 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep_parser(sub)
     add_capacity_parser(sub)
+    ros2_cli.add_parsers(sub)
     return parser
 
 
@@ -311,7 +313,9 @@ def cmd_compare(args) -> int:
 
 COMMANDS = {"run": cmd_run, "verify": cmd_verify, "check": cmd_check, "scenarios": cmd_scenarios,
             "replay": cmd_replay, "demo": cmd_demo, "compare": cmd_compare, "sweep": cmd_sweep,
-            "capacity": cmd_capacity}
+            "capacity": cmd_capacity,
+            "ros2": lambda args: ros2_cli.cmd_ros2(args, _load),
+            "ros2-sim": lambda args: ros2_cli.cmd_ros2_sim(args, _load)}
 
 
 def format_summary(s: dict) -> str:

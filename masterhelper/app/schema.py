@@ -67,6 +67,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "ik_seed": Key("floats", None, "configuration IK starts from (picks the branch) [rad]"),
         "locked_joints": Key("any", None, "joints to lock, e.g. a gripper's fingers: a list of "
                              "names (locked at 0) or a table name = value"),
+        "ros2": Key("table", {}, "[arms.ros2]: the arm's ROS 2 topics (`masterhelper ros2`)"),
+    },
+    "arms.ros2": {
+        "joint_states": Key("str", "/<arm>/joint_states", "sensor_msgs/JointState topic "
+                            "(joint_state_broadcaster); joints matched by name"),
+        "controller": Key("str", "effort_controller", "name of the arm's effort controller "
+                          "(effort_controllers/JointGroupEffortController)"),
+        "commands": Key("str", "/<arm>/<controller>/commands", "std_msgs/Float64MultiArray "
+                        "effort command topic, values in `joints` order [N m]"),
+        "joints": Key("any", None, "the arm's joint names on ROS, in the model's joint order "
+                      "(default: the model's own names)"),
+        "wrench": Key("str", "/<arm>/ft_sensor/wrench", "geometry_msgs/WrenchStamped topic "
+                      "of a wrist F/T sensor (read only where a sensor asks for it)"),
     },
     "ring": {
         "m": Key("int", 6, "number of arms", positive=True),

@@ -1,0 +1,307 @@
+"""The controller's side of a ROS 2 loop, on arrays: newest measurements in,
+effort commands out, the watchdogs, the start check and the run's log.
+
+:class:`ControlSession` knows nothing of rclpy; the node
+(:mod:`masterhelper.ros2.controller_node`) feeds it the messages' contents and
+publishes what :meth:`ControlSession.tick` returns, once per control period.
+
+**Safe action: gravity hold.** When the session stops (a watchdog, a signal,
+or the end of the reference) it commands, once, the torques that hold the team
+and its payload still at the last valid measured configuration: the scenario's
+own controller on the reference ``(q, 0, 0)`` at state ``(q, 0)``, i.e. the
+static weight of arms and payload, shared by the allocator within the limits.
+Zero effort would drop the payload (the arms of ``ur5_pair_box`` cannot hold
+12 kg without torque), and ros2_control's forward command controllers keep the
+last command they got, so the last command must be one that is safe to keep.
+Without any valid state (none received, or only non-finite ones) it commands
+zero effort.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..control.state import ReferenceSample, TeamState
+from ..errors import MasterHelperError
+from ..motion.planning import Reference
+from ..model.team import Team
+from ..sim.log import Log, Recorder, load_share_norms
+from .topics import ArmTopics, JointMap
+
+#: Measurements beyond joint states that a controller may ask for in its
+#: ``measurements`` attribute (a tuple of these names); the node subscribes to
+#: their topics only then.
+EXTRA_MEASUREMENTS = ("wrench", "object_pose")
+
+
+@dataclass
+class Reading:
+    """One arm's newest joint state.
+
+    Attributes:
+        q: Positions, model order, shape (nq,) [rad or m].
+        v: Velocities, shape (nv,) [rad/s or m/s].
+        effort: Efforts the hardware reports, shape (nv,) [N m], or None.
+        stamp: The message's header stamp [s, ROS time].
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    effort: np.ndarray | None
+    stamp: float
+
+
+def measurements_of(controller) -> tuple[str, ...]:
+    """The extra measurements (:data:`EXTRA_MEASUREMENTS`) a controller reads."""
+    wanted = tuple(getattr(controller, "measurements", ()))
+    unknown = [w for w in wanted if w not in EXTRA_MEASUREMENTS]
+    if unknown:
+        raise MasterHelperError(f"controller asks for unknown measurements {unknown}; "
+                                f"known: {EXTRA_MEASUREMENTS}")
+    return wanted
+
+
+class ControlSession:
+    """The controller's watchdogs, start check and log around its allocator.
+
+    Args:
+        team: The controller's team (cascade order).
+        topics: Per arm (cascade order), its topics.
+        ref: The reference at the control instants.
+        controller: The allocator (``masterhelper.app.runner.controller_for``).
+        stale_periods: A joint state older than this many control steps stops the run.
+        start_tolerance: Largest joint distance from the start pose at which the
+            reference may start [rad or m].
+        unmet_tolerance: Unmet torque norm above which the run stops [N m].
+    """
+
+    def __init__(self, team: Team, topics: Sequence[ArmTopics], ref: Reference, controller,
+                 *, stale_periods: int = 3, start_tolerance: float = 0.01,
+                 unmet_tolerance: float = 1e-6):
+        self.team, self.topics, self.ref, self.controller = team, list(topics), ref, controller
+        self.maps = [JointMap(t) for t in self.topics]
+        self.stale_periods = int(stale_periods)
+        self.start_tolerance = float(start_tolerance)
+        self.unmet_tolerance = float(unmet_tolerance)
+        m = team.m
+        self.latest: list[Reading | None] = [None] * m
+        self._fresh = [False] * m
+        self.stale = [0] * m
+        self.valid_q: list[np.ndarray] | None = None  # the last finite full configuration
+        self.fault = ""  # the first problem a message showed, stops at the next tick
+        self.extra: dict[str, object] = {}  # newest extra measurements by name
+        self.started = self.stopped = self.complete = False
+        self.stop_reason = ""
+        self.k = -1  # the reference sample of the latest step
+        self.saturated = [np.zeros(a.nv, bool) for a in team.arms]
+        self.unmet_norm = 0.0
+        self.rec = Recorder(team, len(ref.times) - 1)
+        self._zero_wrench = np.zeros((team.m, team.dim))
+        #: Held by every entry point, for executors that serve callbacks from another thread.
+        self.lock = threading.RLock()
+
+    def warm_up(self) -> None:
+        """One allocation on the reference's first sample, so that what the controller
+        builds on first use (caches, solvers) is not built inside the first period."""
+        with self.lock:
+            m = self.team.m
+            q = [self.ref.q[i][0] for i in range(m)]
+            v = [self.ref.v[i][0] for i in range(m)]
+            self.controller.allocate(TeamState(self.team, q, v), ReferenceSample.of(self.ref, 0))
+
+    # ------------------------------------------------------------ messages
+    def receive(self, topic: str, names: Sequence[str], position: Sequence[float],
+                velocity: Sequence[float], effort: Sequence[float], stamp: float) -> None:
+        """A JointState message on ``topic``: take each arm's joints out of it by name.
+        A problem (a missing joint, no velocities, a non-finite value) is kept as
+        :attr:`fault` and stops the run at the next tick."""
+        with self.lock:
+            self._receive(topic, names, position, velocity, effort, stamp)
+
+    def _receive(self, topic, names, position, velocity, effort, stamp) -> None:
+        for i, (t, jmap) in enumerate(zip(self.topics, self.maps)):
+            if t.joint_states != topic:
+                continue
+            try:
+                q = jmap.pick(names, position, "position")
+                if len(velocity) == 0:
+                    raise MasterHelperError(f"arm {t.arm!r}: {topic} has no velocities")
+                v = jmap.pick(names, velocity, "velocity")
+                eff = jmap.pick(names, effort, "effort") if len(effort) else None
+            except MasterHelperError as exc:
+                self.fault = self.fault or str(exc)
+                continue
+            bad = [t.joints[j] for j in range(len(q)) if not (math.isfinite(q[j])
+                                                              and math.isfinite(v[j]))]
+            if bad:
+                self.fault = self.fault or (f"arm {t.arm!r}: non-finite position or velocity "
+                                            f"of joint {bad[0]!r} on {topic}")
+                continue
+            self.latest[i] = Reading(q, v, eff, float(stamp))
+            self._fresh[i] = True
+        if all(r is not None for r in self.latest) and not self.fault:
+            self.valid_q = [r.q.copy() for r in self.latest]
+
+    def receive_extra(self, name: str, value) -> None:
+        """The newest value of an extra measurement (:data:`EXTRA_MEASUREMENTS`)."""
+        with self.lock:
+            self.extra[name] = value
+
+    def newest_stamp(self) -> float:
+        """The oldest of the arms' newest stamps [s] (NaN before every arm has one)."""
+        if any(r is None for r in self.latest):
+            return math.nan
+        return min(r.stamp for r in self.latest)
+
+    # --------------------------------------------------------------- start
+    def start_distance(self) -> tuple[float, str]:
+        """How far the team is from the reference's start pose: the largest joint
+        distance [rad or m] and a sentence naming the arm and joint (``inf`` and
+        the missing arm before every arm has a state)."""
+        worst, where = -1.0, ""
+        for i, (arm, r) in enumerate(zip(self.team.arms, self.latest)):
+            if r is None:
+                return math.inf, f"no joint state yet from arm {arm.name!r} on " \
+                                 f"{self.topics[i].joint_states}"
+            d = np.abs(pin.difference(arm.model, self.ref.q[i][0], r.q))
+            j = int(np.argmax(d))
+            if d[j] > worst:
+                worst = float(d[j])
+                where = f"arm {arm.name!r} joint {self.topics[i].joints[j]!r} is " \
+                        f"{worst:.4g} rad from the start pose"
+        return worst, where
+
+    def request_start(self) -> tuple[bool, str]:
+        """The start signal: start if the team is at the start pose within
+        :attr:`start_tolerance`; else refuse, saying how far off it is."""
+        with self.lock:
+            return self._request_start()
+
+    def _request_start(self) -> tuple[bool, str]:
+        if self.stopped:
+            return False, f"stopped: {self.stop_reason}"
+        if self.started:
+            return True, "already running"
+        if self.fault:
+            return False, self.fault
+        dist, where = self.start_distance()
+        if not dist <= self.start_tolerance:
+            return False, f"refused: {where} (tolerance {self.start_tolerance:g} rad)"
+        self.started = True
+        return True, f"started: {where} (tolerance {self.start_tolerance:g} rad)"
+
+    # ---------------------------------------------------------------- ticks
+    def _watch(self) -> str:
+        """The reason to stop now, or ""."""
+        if self.fault:
+            return self.fault
+        for i, r in enumerate(self.latest):
+            if r is None:
+                if self.started:  # cannot happen: start needs every arm
+                    return f"arm {self.topics[i].arm!r}: no joint state"
+                continue
+            self.stale[i] = 0 if self._fresh[i] else self.stale[i] + 1
+            self._fresh[i] = False
+            if self.stale[i] > self.stale_periods:
+                return (f"arm {self.topics[i].arm!r}: no new joint state on "
+                        f"{self.topics[i].joint_states} for {self.stale[i]} control periods "
+                        f"(watchdog: {self.stale_periods})")
+        return ""
+
+    def tick(self, k: int) -> list[np.ndarray] | None:
+        """One control period: the commands to publish, or None (nothing to send).
+
+        Args:
+            k: Control periods since the start (the reference sample to track);
+                ignored before the start.
+
+        Returns:
+            Per arm, effort in model joint order [N m]: the controller's torques
+            for sample k, or once, when the session stops, the safe action.
+        """
+        with self.lock:
+            return self._tick(k)
+
+    def _tick(self, k: int) -> list[np.ndarray] | None:
+        if self.stopped:
+            return None
+        where = f"t = {self.ref.times[min(k, len(self.ref.times) - 1)]:.4g} s" \
+            if self.started else "before the start"
+        reason = self._watch()
+        if reason:
+            return self.stop(f"{where}: {reason}")
+        if not self.started:
+            return None
+        if k >= len(self.ref.times) - 1:
+            self.complete = True
+            return self.stop("")
+        self.k = k
+        qs = [r.q for r in self.latest]
+        vs = [r.v for r in self.latest]
+        sample = ReferenceSample.of(self.ref, k)
+        try:
+            step = self.controller.allocate(TeamState(self.team, qs, vs), sample)
+        except MasterHelperError as exc:
+            return self.stop(f"{where}: {exc}")
+        torques = step.torques
+        if not all(np.all(np.isfinite(x)) for x in torques):
+            return self.stop(f"{where}: the controller returned non-finite torques")
+        self.unmet_norm = step.unmet_norm
+        self.saturated = [a.saturated for a in step.arms]
+        if step.unmet_norm > self.unmet_tolerance:
+            return self.stop(f"{where}: unmet torque {step.unmet_norm:.3g} N m exceeds the "
+                             f"tolerance {self.unmet_tolerance:g} N m")
+        self._record(k, qs, vs, sample, step)
+        return torques
+
+    def _record(self, k: int, qs, vs, sample: ReferenceSample, step) -> None:
+        team = self.team
+        poses = [team.arms[i].tool_placement(q) * team.grasps[i].inverse()
+                 for i, q in enumerate(qs)]
+        measured = self.extra.get("object_pose")
+        pose = measured if isinstance(measured, pin.SE3) else poses[0]
+        err = pin.log6(self.ref.object_poses[k].actInv(pose)).vector
+        gaps = [pin.log6(poses[0].actInv(p)).vector for p in poses[1:]]
+        res_p = max((float(np.linalg.norm(g[:3])) for g in gaps), default=0.0)
+        res_r = max((float(np.linalg.norm(g[3:])) for g in gaps), default=0.0)
+        wrenches = self.extra.get("wrench")
+        wrenches = self._zero_wrench if wrenches is None else np.asarray(wrenches)
+        fi, ti = load_share_norms(team, wrenches)
+        applied = [r.effort if r.effort is not None else s.tau
+                   for r, s in zip(self.latest, step.arms)]
+        self.rec.add(self.rec.filled, float(self.ref.times[k]), qs, vs, sample.q, step, err,
+                     res_p, res_r, wrenches, fi, ti, pose, applied)
+
+    def safe_action(self) -> list[np.ndarray]:
+        """Gravity hold at the last valid configuration, or zero effort without one."""
+        if self.valid_q is None:
+            return [np.zeros(a.nv) for a in self.team.arms]
+        zeros = [np.zeros(a.nv) for a in self.team.arms]
+        hold = ReferenceSample(self.valid_q, zeros, zeros)
+        try:
+            torques = self.controller.allocate(TeamState(self.team, self.valid_q, zeros),
+                                               hold).torques
+        except MasterHelperError:
+            torques = zeros
+        if not all(np.all(np.isfinite(x)) for x in torques):
+            return zeros
+        return torques
+
+    def stop(self, reason: str) -> list[np.ndarray]:
+        """Stop with ``reason`` ("" when complete); returns the safe action to send."""
+        with self.lock:
+            if not self.stopped:
+                self.stopped = True
+                self.stop_reason = reason
+            return self.safe_action()
+
+    def log(self) -> Log:
+        """The run's log so far (rows of the steps computed)."""
+        return self.rec.finish(self.rec.filled, complete=self.complete,
+                               stop_reason=self.stop_reason)
