@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml CMakeLists.txt $(wildcard src/*.cpp)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -c 'import sys, tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["build-system"]["requires"]))' > $(VENV)/build-requirements.txt
 	$(PY) -m pip install --quiet -r $(VENV)/build-requirements.txt
-	$(PY) -m pip install --quiet --no-build-isolation -e '.[test,bench]'
+	$(PY) -m pip install --quiet --no-build-isolation -e '.[test,bench,ros2]'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -129,7 +129,8 @@ class ControlResult:
 def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | None = None,
             *, stale_periods: int = 3, start_tolerance: float = 0.01,
             unmet_tolerance: float = 1e-6, autostart: bool = False,
-            start_timeout: float = 0.0, rt_priority: int = 0, plots: bool | None = None, replay: bool | None = None,
+            start_timeout: float = 0.0, rt_priority: int = 0, plots: bool | None = None,
+            replay: bool | None = None,
             say: Callable[[str], None] | None = None) -> ControlResult:
     """Run the scenario's controller as a ROS 2 node until the reference ends or it stops.
 

@@ -10,6 +10,7 @@ here imports rclpy.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import time
@@ -21,13 +22,19 @@ from ..errors import MasterHelperError
 
 
 def set_realtime(priority: int) -> None:
-    """Run this process's threads, and those it starts later (the middleware's), under
-    ``SCHED_FIFO`` at ``priority`` (1-99), as ros2_control's controller manager runs
-    its loop; 0 leaves the scheduling alone. Call it before rclpy starts.
+    """Prepare this process for its loop: move every object made so far out of the
+    garbage collector's sight (``gc.freeze``: a full collection then walks only what
+    the loop makes, not the models and the reference, and takes microseconds
+    rather than milliseconds), and with ``priority`` (1-99) run its threads, and
+    those it starts later (the middleware's), under ``SCHED_FIFO``, as
+    ros2_control's controller manager runs its loop; 0 leaves the scheduling
+    alone. Call it before rclpy starts.
 
     Raises:
         MasterHelperError: the system does not allow it (no CAP_SYS_NICE, no such policy).
     """
+    gc.collect()
+    gc.freeze()
     if priority <= 0:
         return
     if not 1 <= priority <= 99:

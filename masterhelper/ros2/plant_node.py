@@ -135,8 +135,13 @@ def serve(scenario: Scenario, *, stale_periods: int = 3, duration: float = 0.0,
     start = reference_for(scenario, np.array([0.0]))
     plant = plant_for(scenario)
     sensor = make_sensor(team, scenario.plant)
-    plant.reset([start.q[i][0] for i in range(team.m)], [start.v[i][0] for i in range(team.m)],
-                start.object_poses[0], start.object_twists[0])
+    q0 = [start.q[i][0] for i in range(team.m)]
+    v0 = [start.v[i][0] for i in range(team.m)]
+    # One period simulated and undone: what the plant builds on first use is not
+    # built inside the first period after the release.
+    plant.reset(q0, v0, start.object_poses[0], start.object_twists[0])
+    plant.advance([np.zeros(a.nv) for a in team.arms], scenario.control_dt, scenario.sim_dt)
+    plant.reset(q0, v0, start.object_poses[0], start.object_twists[0])
     dt = scenario.control_dt
     set_realtime(rt_priority)
     stats = LoopStats(dt)

@@ -29,8 +29,8 @@ import pinocchio as pin
 
 from ..control.state import ReferenceSample, TeamState
 from ..errors import MasterHelperError
-from ..motion.planning import Reference
 from ..model.team import Team
+from ..motion.planning import Reference
 from ..sim.log import Log, Recorder, load_share_norms
 from .topics import ArmTopics, JointMap
 
@@ -191,6 +191,8 @@ class ControlSession:
         if self.fault:
             return False, self.fault
         dist, where = self.start_distance()
+        if math.isinf(dist):
+            return False, f"refused: {where}"
         if not dist <= self.start_tolerance:
             return False, f"refused: {where} (tolerance {self.start_tolerance:g} rad)"
         self.started = True

@@ -38,11 +38,14 @@ class JointMismatch(MasterHelperError):
         joint: The joint the message lacks.
         topic: Where the message came from.
         received: The names the message had.
+        expected: The arm's joints (a name among them is no candidate for a rename).
     """
 
-    def __init__(self, arm: str, joint: str, topic: str, received: Sequence[str]):
+    def __init__(self, arm: str, joint: str, topic: str, received: Sequence[str],
+                 expected: Sequence[str] = ()):
         self.arm, self.joint, self.topic, self.received = arm, joint, topic, list(received)
-        hint = close_matches(joint, self.received, n=1)
+        strangers = [n for n in self.received if n not in expected]  # not the arm's own
+        hint = close_matches(joint, strangers, n=1)
         sug = f" (renamed to {hint[0]!r}?)" if hint else ""
         super().__init__(f"arm {arm!r}: joint {joint!r} missing from {topic}{sug}; "
                          f"the message names {', '.join(map(repr, self.received)) or 'none'}")
@@ -171,7 +174,8 @@ class JointMap:
             where = {n: i for i, n in enumerate(names)}
             for joint in self.topics.joints:
                 if joint not in where:
-                    raise JointMismatch(self.topics.arm, joint, self.topics.joint_states, names)
+                    raise JointMismatch(self.topics.arm, joint, self.topics.joint_states, names,
+                                        self.topics.joints)
             self._index = np.array([where[j] for j in self.topics.joints], dtype=int)
             self._names = names
         return self._index

@@ -1,0 +1,398 @@
+"""ROS 2 (issue #20): the controller node and the simulated team, over real topics.
+
+The session tests (topics, joint matching, start check, watchdog) run without
+ROS. The loop tests start ``masterhelper ros2-sim`` and ``masterhelper ros2``
+as processes on this machine only (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
+a domain id of this test run's own); they are skipped only where rclpy cannot
+be imported. The without-the-wheels test hides rclpy from a subprocess.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import importlib.util
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from masterhelper.app import scenario
+from masterhelper.app.runner import controller_for, reference_for
+from masterhelper.errors import ScenarioError
+from masterhelper.ros2.session import ControlSession
+from masterhelper.ros2.topics import JointMap, JointMismatch, arm_topics
+
+ROOT = Path(__file__).resolve().parent.parent
+UR5_PAIR = ROOT / "scenarios" / "ur5_pair_box.toml"
+HAVE_RCLPY = importlib.util.find_spec("rclpy") is not None
+needs_ros = pytest.mark.skipif(not HAVE_RCLPY, reason="rclpy not importable (pip install "
+                               "'masterhelper[ros2]')")
+#: A domain id of this run's own, so that concurrent test runs do not meet.
+DOMAIN = str(1 + os.getpid() % 100)
+#: The watchdogs' threshold the acceptance asks to act within: 5 periods.
+ACT_WITHIN = 5
+
+
+# ------------------------------------------------------------- no ROS needed
+@pytest.fixture(scope="module")
+def short():
+    """ur5_pair_box cut to 50 ms (a short reference), and its session parts."""
+    sc = scenario.load(UR5_PAIR, {"simulation.duration": 0.05})
+    return sc, arm_topics(sc), reference_for(sc)
+
+
+def session_of(short, **kwargs) -> ControlSession:
+    sc, topics, ref = short
+    return ControlSession(sc.team, topics, ref, controller_for(sc), **kwargs)
+
+
+def feed(session, topics, qs, names=None, t=0.0):
+    for top, q in zip(topics, qs):
+        n = list(names or top.joints)
+        session.receive(top.joint_states, n, q, np.zeros(len(q)), [], t)
+
+
+def test_default_topics_follow_ros2_control_and_arms_ros2_overrides(short, tmp_path):
+    sc, topics, _ = short
+    assert [(t.joint_states, t.commands) for t in topics] == [
+        ("/left/joint_states", "/left/effort_controller/commands"),
+        ("/right/joint_states", "/right/effort_controller/commands")]
+    assert topics[0].joints[0] == "shoulder_pan_joint"
+    text = UR5_PAIR.read_text().replace(
+        'torque_limit = "urdf"                        # 150',
+        'ros2 = { joint_states = "/joint_states", controller = "arm_effort", joints = '
+        '["l_j1", "l_j2", "l_j3", "l_j4", "l_j5", "l_j6"] }\ntorque_limit = "urdf"  # 150', 1)
+    path = tmp_path / "shared.toml"
+    path.write_text(text)
+    t = arm_topics(scenario.load(path))[0]
+    assert (t.joint_states, t.commands, t.joints[0]) == ("/joint_states",
+                                                         "/left/arm_effort/commands", "l_j1")
+    raw = copy.deepcopy(sc.raw)
+    raw["arms"][1]["ros2"] = {"controler": "x"}
+    with pytest.raises(ScenarioError, match=r"arms\[1\]\.ros2\.controler.*did you mean "
+                                            r"'controller'"):
+        arm_topics(dataclasses.replace(sc, raw=raw))
+
+
+def test_a_renamed_or_missing_joint_is_named_in_one_line(short):
+    sc, topics, ref = short
+    jmap = JointMap(topics[0])
+    names = list(topics[0].joints)
+    shuffled = names[::-1]
+    np.testing.assert_array_equal(jmap.pick(shuffled, np.arange(6.0), "position"),
+                                  np.arange(6.0)[::-1])  # matched by name, not order
+    renamed = names.copy()
+    renamed[2] = "elbow"
+    with pytest.raises(JointMismatch) as exc:
+        jmap.pick(renamed, np.zeros(6), "position")
+    assert "'elbow_joint'" in str(exc.value) and "\n" not in str(exc.value)
+    s = session_of(short)
+    feed(s, topics[:1], [ref.q[0][0]], names=renamed)
+    feed(s, topics[1:], [ref.q[1][0]])
+    hold = s.tick(0)
+    assert s.stopped and "joint 'elbow_joint' missing from /left/joint_states" in s.stop_reason
+    assert all(np.all(h == 0) for h in hold)  # no valid state ever: zero effort
+
+
+def test_start_is_refused_away_from_the_start_pose_and_says_how_far(short):
+    sc, topics, ref = short
+    s = session_of(short, start_tolerance=0.01)
+    ok, message = s.request_start()
+    assert not ok and "no joint state yet from arm 'left'" in message
+    off = ref.q[1][0].copy()
+    off[3] += 0.05
+    feed(s, topics, [ref.q[0][0], off])
+    ok, message = s.request_start()
+    assert not ok and re.search(r"arm 'right' joint 'wrist_1_joint' is 0\.05 rad", message)
+    feed(s, topics, [ref.q[0][0], ref.q[1][0] + 0.002])
+    ok, message = s.request_start()
+    assert ok and s.started
+
+
+def test_a_stale_state_stops_with_gravity_hold_and_a_non_finite_one_too(short):
+    sc, topics, ref = short
+    s = session_of(short, stale_periods=3)
+    feed(s, topics, [ref.q[0][0], ref.q[1][0]])
+    assert s.request_start()[0]
+    ticks = 0
+    while not s.stopped:
+        torques = s.tick(ticks)
+        ticks += 1
+    assert ticks == 5  # the first tick had a fresh state, then 4 without one (> 3)
+    assert "no new joint state on /left/joint_states for 4 control periods" in s.stop_reason
+    # The safe action holds the team and the 12 kg box still: static torques, not zero.
+    assert np.abs(torques[0]).max() > 10.0
+    s = session_of(short)
+    q = ref.q[0][0].copy()
+    q[1] = np.nan
+    feed(s, topics, [q, ref.q[1][0]])
+    s.tick(0)
+    assert "non-finite position or velocity of joint 'shoulder_lift_joint'" in s.stop_reason
+
+
+def test_without_the_ros2_wheels_both_commands_print_one_line_and_exit_2():
+    hide = ("import sys, importlib.abc\n"
+            "class Hide(importlib.abc.MetaPathFinder):\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.split('.')[0] == 'rclpy':\n"
+            "            raise ModuleNotFoundError(\"No module named 'rclpy'\")\n"
+            "sys.meta_path.insert(0, Hide())\n"
+            "from masterhelper.app.cli import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for cmd in ("ros2", "ros2-sim"):
+        out = subprocess.run([sys.executable, "-c", hide, cmd, str(UR5_PAIR)], env=env,
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2, out.stderr
+        lines = out.stderr.strip().splitlines()
+        assert len(lines) == 1 and "masterhelper[ros2]" in lines[0] and "rclpy" in lines[0]
+        assert out.stdout == ""
+
+
+# --------------------------------------------------------- over ROS 2 topics
+class Proc:
+    """A masterhelper command in a subprocess, its stderr lines collected as they come."""
+
+    def __init__(self, *args: str):
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_DOMAIN_ID": DOMAIN,
+               "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        self.p = subprocess.Popen([sys.executable, "-m", "masterhelper", *args], env=env,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.p.stderr:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_line(self, pattern: str, timeout: float = 90.0) -> str:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for line in self.lines:
+                if re.search(pattern, line):
+                    return line
+            if self.p.poll() is not None and not self._reader.is_alive():
+                break
+            time.sleep(0.02)
+        raise AssertionError(f"no line matching {pattern!r}; got {self.lines}")
+
+    def finish(self, timeout: float = 120.0) -> tuple[int, str]:
+        """Wait for the exit; the exit code and stdout (stderr stays with the reader)."""
+        out = self.p.stdout.read()
+        self.p.wait(timeout)
+        self._reader.join(10)
+        return self.p.returncode, out
+
+    def kill(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait(10)
+
+
+def _fifo_allowed() -> bool:
+    """Whether this system lets a process run under SCHED_FIFO (tried on a thread)."""
+    result = []
+
+    def probe():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            result.append(True)
+        except (AttributeError, OSError):
+            result.append(False)
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return result[0]
+
+
+#: The loops run as real-time processes where the system allows it (as
+#: ros2_control's controller manager does), the simulated hardware above the
+#: controller: this machine is shared, and a normal-priority 1 kHz loop here is
+#: descheduled for tens of milliseconds.
+FIFO = _fifo_allowed()
+RT_SIM = ["--rt-priority", "30"] if FIFO else []
+RT = ["--rt-priority", "20"] if FIFO else []
+
+
+@pytest.fixture(scope="module")
+def ros():
+    """An rclpy node of the test's own on the test domain, spinning in a thread."""
+    if not HAVE_RCLPY:
+        pytest.skip("rclpy not importable")
+    old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ.update(ROS_DOMAIN_ID=DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    ctx = Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("masterhelper_test", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    from rclpy.executors import ExternalShutdownException
+
+    def spin():
+        try:
+            ex.spin()
+        except ExternalShutdownException:
+            pass
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    yield node
+    rclpy.shutdown(context=ctx)
+    thread.join(5)
+    ex.shutdown()
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+def _collect(node, msg_type, topic: str) -> list:
+    got: list = []
+    node.create_subscription(msg_type, topic, got.append, 10)
+    return got
+
+
+@needs_ros
+def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
+
+    status = _collect(ros, DiagnosticArray, "/diagnostics")
+    sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
+    ctrl = Proc("ros2", str(UR5_PAIR), "--out", str(tmp_path / "run"), *RT)
+    try:
+        ctrl.wait_line(r"start: call /masterhelper/start")
+        client = ros.create_client(Trigger, "/masterhelper/start")
+        assert client.wait_for_service(timeout_sec=60)
+        reply = None
+        for _ in range(100):  # until the controller has both arms' states
+            reply = client.call(Trigger.Request(), timeout_sec=10)
+            if reply.success or "no joint state yet" not in reply.message:
+                break
+            time.sleep(0.1)
+        assert reply.success, reply.message
+        assert re.search(r"started: .* rad from the start pose \(tolerance 0.01 rad\)",
+                         reply.message)
+        code, out = ctrl.finish()
+        sim.wait_line(r"no command on .* zero effort")
+    finally:
+        ctrl.kill()
+        sim.p.send_signal(signal.SIGTERM)
+    assert sim.finish()[0] == 0
+    assert code == 0, ctrl.lines
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    names = {p.name for p in (tmp_path / "run").iterdir()}
+    assert {"summary.json", "log.npz", "replay.html", "tracking.png"} <= names, names
+    loop = summary["ros2"]["loop"]
+    print("\nROS 2 loop, ur5_pair_box:", json.dumps(
+        {"object_error_m": summary["tracking"]["max_position_error_m"], **loop}))
+    assert summary["complete"] and summary["duration_s"] == pytest.approx(2.998, abs=0.05)
+    assert summary["tracking"]["max_position_error_m"] <= 1e-3
+    assert summary["unmet_deficit"]["max_norm"] <= 1e-6
+    assert isinstance(loop["deadline_misses"], int) and loop["period_s"]["p50"] > 0
+    mine = [s for a in status for s in a.status if s.name == "masterhelper: controller"]
+    keys = {kv.key for kv in mine[-1].values}
+    assert {"step", "loop_period_s", "jitter_s", "deadline_misses", "unmet_torque_Nm",
+            "saturated_joints", "stop_reason"} <= keys
+    assert any(kv.key == "saturated_joints" and "left/" in kv.value
+               for s in mine for kv in s.values)  # the master's wrist saturates
+
+
+def _running_pair(tmp_path, duration: float = 1.0):
+    sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
+    ctrl = Proc("ros2", str(UR5_PAIR), "--autostart", "--no-plots", "--no-replay",
+                "--set", f"simulation.duration={duration}", "--out", str(tmp_path / "run"), *RT)
+    ctrl.wait_line(r"started: ")
+    time.sleep(0.3)
+    return sim, ctrl
+
+
+@needs_ros
+def test_killing_the_sim_stops_the_controller_within_5_periods(tmp_path):
+    sim, ctrl = _running_pair(tmp_path)
+    try:
+        sim.p.kill()
+        code, _ = ctrl.finish()
+    finally:
+        ctrl.kill()
+        sim.kill()
+    assert code == 1
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["complete"] is False
+    found = re.search(r"no new joint state on /\w+/joint_states for (\d+) control periods",
+                      summary["stop_reason"])
+    assert found and int(found.group(1)) <= ACT_WITHIN, summary["stop_reason"]
+    assert any(found.group(0) in line for line in ctrl.lines)  # said in its log too
+    from masterhelper.app.outputs import load_log
+
+    meta, _ = load_log(tmp_path / "run" / "log.npz")
+    assert meta["complete"] is False and meta["stop_reason"] == summary["stop_reason"]
+
+
+@needs_ros
+def test_killing_the_controller_puts_the_sim_on_zero_effort_within_5_periods(ros, tmp_path):
+    from sensor_msgs.msg import JointState
+
+    states = _collect(ros, JointState, "/left/joint_states")
+    sim, ctrl = _running_pair(tmp_path)
+    try:
+        ctrl.p.kill()
+        line = sim.wait_line(r"no command on .* zero effort")
+        n_seen = len(states)
+        time.sleep(0.2)
+    finally:
+        ctrl.kill()
+        sim.p.send_signal(signal.SIGTERM)
+    assert sim.finish()[0] == 0
+    periods = int(re.search(r"for (\d+) periods", line).group(1))
+    assert periods <= ACT_WITHIN, line
+    after = states[n_seen + 2:]  # published after the line (2 in flight at most)
+    assert after and all(np.all(np.asarray(m.effort) == 0.0) for m in after)
+    assert any(np.abs(np.asarray(m.effort)).max() > 1.0 for m in states[:n_seen])
+
+
+@needs_ros
+def test_a_renamed_joint_on_the_wire_stops_the_node_with_one_line(ros, tmp_path):
+    from sensor_msgs.msg import JointState
+
+    ctrl = Proc("ros2", str(UR5_PAIR), "--no-plots", "--no-replay", "--set",
+                "simulation.duration=0.1", "--out", str(tmp_path / "run"))
+    pub = {a: ros.create_publisher(JointState, f"/{a}/joint_states", 10)
+           for a in ("left", "right")}
+    names = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+             "wrist_2_joint", "wrist_3_joint"]
+    try:
+        ctrl.wait_line(r"start: call")
+        for _ in range(600):
+            if ctrl.p.poll() is not None:
+                break
+            for arm, pub_ in pub.items():
+                msg = JointState(name=[n if n != "wrist_2_joint" or arm == "left" else "wrist2"
+                                       for n in names], position=[0.0] * 6, velocity=[0.0] * 6)
+                pub_.publish(msg)
+            time.sleep(0.01)
+        code, _ = ctrl.finish()
+    finally:
+        ctrl.kill()
+    assert code == 1
+    reason = [line for line in ctrl.lines if "stopped:" in line]
+    assert len(reason) == 1 and "arm 'right': joint 'wrist_2_joint' missing from " \
+        "/right/joint_states (renamed to 'wrist2'?)" in reason[0]
