@@ -3,10 +3,10 @@ processes on loopback) against the same scenario in one process (``masterhelper 
 
 For each scenario and each scheduling (normal, and SCHED_FIFO where the system
 allows it, the simulated team 10 levels above the controller): the object's
-largest position error, the controller loop's period p50/p99, its deadline misses, the age of the joint state it used (transport
-latency plus the phase between the two loops), p50/p99, and the plant loop's
-period p99 and misses. Discovery stays on this machine
-(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, domain ``--domain``).
+largest position error, the controller loop's period p50/p99, its deadline
+misses, the age of the joint state it used (transport latency plus the phase
+between the two loops), p50/p99, and the plant loop's period p99 and misses.
+Discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, domain ``--domain``).
 
 Usage::
 
