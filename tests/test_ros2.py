@@ -326,15 +326,23 @@ def _running_pair(tmp_path, duration: float = 1.0):
 
 
 @needs_ros
-def test_killing_the_sim_stops_the_controller_within_5_periods(tmp_path):
+def test_killing_the_sim_stops_the_controller_within_5_periods(ros, tmp_path):
+    from std_msgs.msg import Float64MultiArray
+
+    commands = _collect(ros, Float64MultiArray, "/left/effort_controller/commands")
     sim, ctrl = _running_pair(tmp_path)
     try:
         sim.p.kill()
         code, _ = ctrl.finish()
+        time.sleep(0.2)
     finally:
         ctrl.kill()
         sim.kill()
     assert code == 1
+    # Its last command is the gravity hold: the master's shoulder holds its share of
+    # the arms and the 12 kg box (zero effort would drop them).
+    last = np.asarray(commands[-1].data)
+    assert np.all(np.isfinite(last)) and np.abs(last).max() > 10.0
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["complete"] is False
     found = re.search(r"no new joint state on /\w+/joint_states for (\d+) control periods",
@@ -396,3 +404,20 @@ def test_a_renamed_joint_on_the_wire_stops_the_node_with_one_line(ros, tmp_path)
     reason = [line for line in ctrl.lines if "stopped:" in line]
     assert len(reason) == 1 and "arm 'right': joint 'wrist_2_joint' missing from " \
         "/right/joint_states (renamed to 'wrist2'?)" in reason[0]
+
+
+@needs_ros
+def test_sigterm_stops_the_controller_with_its_reason_and_run_folder(tmp_path):
+    ctrl = Proc("ros2", str(UR5_PAIR), "--no-plots", "--no-replay", "--set",
+                "simulation.duration=0.1", "--out", str(tmp_path / "run"))
+    try:
+        ctrl.wait_line(r"start: call")
+        ctrl.p.send_signal(signal.SIGTERM)
+        code, _ = ctrl.finish()
+    finally:
+        ctrl.kill()
+    assert code == 1
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["complete"] is False
+    assert summary["stop_reason"] == "before the start: interrupted (SIGTERM)"
+    assert ctrl.lines[-1].endswith("stopped: before the start: interrupted (SIGTERM)")
