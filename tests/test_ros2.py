@@ -146,7 +146,7 @@ def test_without_the_ros2_wheels_both_commands_print_one_line_and_exit_2():
             "        if name.split('.')[0] == 'rclpy':\n"
             "            raise ModuleNotFoundError(\"No module named 'rclpy'\")\n"
             "sys.meta_path.insert(0, Hide())\n"
-            "from masterhelper.app.cli import main\n"
+            "from masterhelper.cli import main\n"
             "sys.exit(main(sys.argv[1:]))\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for cmd in ("ros2", "ros2-sim"):
@@ -316,12 +316,18 @@ def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, tmp_path):
                for s in mine for kv in s.values)  # the master's wrist saturates
 
 
-def _running_pair(tmp_path, duration: float = 1.0):
+def _running_pair(tmp_path, ready, duration: float = 2.0):
+    """ros2-sim and a controller that starts by itself, running until ``ready()``
+    (the test's own node has seen what it needs) and for at least 0.3 s."""
     sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
     ctrl = Proc("ros2", str(UR5_PAIR), "--autostart", "--no-plots", "--no-replay",
                 "--set", f"simulation.duration={duration}", "--out", str(tmp_path / "run"), *RT)
     ctrl.wait_line(r"started: ")
+    end = time.monotonic() + duration / 2
     time.sleep(0.3)
+    while not ready() and time.monotonic() < end:
+        time.sleep(0.02)
+    assert ready(), "the test's node saw nothing of the running loop"
     return sim, ctrl
 
 
@@ -330,7 +336,7 @@ def test_killing_the_sim_stops_the_controller_within_5_periods(ros, tmp_path):
     from std_msgs.msg import Float64MultiArray
 
     commands = _collect(ros, Float64MultiArray, "/left/effort_controller/commands")
-    sim, ctrl = _running_pair(tmp_path)
+    sim, ctrl = _running_pair(tmp_path, lambda: len(commands) > 0)
     try:
         sim.p.kill()
         code, _ = ctrl.finish()
@@ -360,7 +366,8 @@ def test_killing_the_controller_puts_the_sim_on_zero_effort_within_5_periods(ros
     from sensor_msgs.msg import JointState
 
     states = _collect(ros, JointState, "/left/joint_states")
-    sim, ctrl = _running_pair(tmp_path)
+    sim, ctrl = _running_pair(tmp_path, lambda: any(np.abs(np.asarray(m.effort)).max() > 1.0
+                                                    for m in states[-5:]))
     try:
         ctrl.p.kill()
         line = sim.wait_line(r"no command on .* zero effort")

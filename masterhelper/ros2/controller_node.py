@@ -26,6 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ..app.order import resolve_order
 from ..app.outputs import check_writable
 from ..app.runner import controller_for, reference_for
 from ..app.scenario import Scenario
@@ -156,6 +157,7 @@ def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: st
     allocator = allocator or scenario.allocator
     out_dir = Path(out_dir or scenario.output_dir or Path("runs") / f"{scenario.name}-ros2")
     check_writable(out_dir)
+    scenario, _ = resolve_order(scenario)  # control.order = "auto": the chosen order
     topics = arm_topics(scenario)
     ref = reference_for(scenario)
     ctrl = controller_for(scenario, allocator)
@@ -178,7 +180,7 @@ def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: st
     log = session.log()
     say(f"stopped: {session.stop_reason}" if session.stop_reason else
         f"complete: {len(log.t)} steps")
-    summary, files = write_run(scenario, out_dir, allocator, log, stats.summary(),
+    summary, files = write_run(scenario, out_dir, allocator, ctrl, log, stats.summary(),
                                topics, wall, plots=plots, replay=replay,
                                wrenches_measured="wrench" in measurements_of(ctrl))
     return ControlResult(out_dir, summary, log, files)

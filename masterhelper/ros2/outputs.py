@@ -19,7 +19,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..app.outputs import save_log, staged_dir, summarize, write_json
+from ..app.assemble import variant_for
+from ..app.outputs import save_log, staged_dir, summarize, write_bytes, write_json
+from ..app.replay import RunView, write_run_replay
+from ..app.replay_story import run_arrays
 from ..app.runner import robust_for
 from ..app.scenario import Scenario
 from ..sim.log import Log
@@ -29,11 +32,12 @@ from .topics import START_SERVICE, STATUS_TOPIC, ArmTopics
 SAFE_ACTION = "gravity hold at the last valid configuration (zero effort without one)"
 
 
-def write_run(scenario: Scenario, out_dir: Path, allocator: str, log: Log, loop: dict,
-              topics: Sequence[ArmTopics], wall_time_s: float, *, plots: bool | None = None,
-              replay: bool | None = None, wrenches_measured: bool = False
+def write_run(scenario: Scenario, out_dir: Path, allocator: str, controller, log: Log,
+              loop: dict, topics: Sequence[ArmTopics], wall_time_s: float, *,
+              plots: bool | None = None, replay: bool | None = None, wrenches_measured: bool = False
               ) -> tuple[dict, list[Path]]:
-    """Write the run folder; returns ``(summary, files)``."""
+    """Write the run folder; returns ``(summary, files)`` (``controller``: the allocator
+    that ran, for its variant's own figures, e.g. the adaptive payload estimate)."""
     summary = summarize(scenario=scenario.name, allocator=allocator, team=scenario.team,
                         log=log, control_dt=scenario.control_dt, sim_dt=scenario.sim_dt,
                         wall_time_s=wall_time_s, squeeze_N=scenario.squeeze_N)
@@ -55,15 +59,17 @@ def write_run(scenario: Scenario, out_dir: Path, allocator: str, log: Log, loop:
         files.append(write_json(tmp / "summary.json", summary))
         files.append(save_log(tmp / "log.npz", log, scenario.team,
                               scenario_path=str(scenario.path.resolve()), allocator=allocator))
+        title = f"{scenario.name} ({allocator}, ROS 2)"
         if (scenario.plots if plots is None else plots) and len(log.t) > 1:
-            from ..app.plots import write_plots  # matplotlib: only when plotting
+            from ..app.plots import write_plots  # matplotlib takes a second to import: on use
 
-            files += write_plots(log, scenario.team, tmp,
-                                 title=f"{scenario.name} ({allocator}, ROS 2)")
+            files += write_plots(log, scenario.team, tmp, title=title)
+            figures = variant_for(scenario, allocator).figures(controller, log.t,
+                                                               scenario.team, title)
+            for name, data in figures.items():
+                files.append(write_bytes(tmp / name, data))
         if (scenario.replay if replay is None else replay) and len(log.t) > 1:
-            from ..app.replay import write_replay_html  # meshcat: only for the replay
-
-            files.append(write_replay_html(tmp / "replay.html", scenario.team.arms,
-                                           scenario.team.payload.shape, log.t, log.q,
-                                           log.object_poses, title=f"{scenario.name} (ROS 2)"))
+            view = RunView(scenario.team, run_arrays(scenario.team, log), scenario.name,
+                           allocator, "ROS 2", control_dt=scenario.control_dt)
+            files.append(write_run_replay(tmp / "replay.html", [view]))
     return summary, [out_dir / f.name for f in files]
