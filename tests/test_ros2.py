@@ -264,18 +264,29 @@ def ros():
             os.environ[k] = v
 
 
-def _collect(node, msg_type, topic: str) -> list:
-    got: list = []
-    node.create_subscription(msg_type, topic, got.append, 10)
-    return got
+@pytest.fixture
+def collect(ros):
+    """``collect(type, topic)``: a list the test's node appends that topic's messages
+    to, until the test ends (the subscription goes with it: rclpy's Python executor
+    spends about half a millisecond a message, too much to keep for the next test)."""
+    subs = []
+
+    def make(msg_type, topic: str) -> list:
+        got: list = []
+        subs.append(ros.create_subscription(msg_type, topic, got.append, 10))
+        return got
+
+    yield make
+    for sub in subs:
+        ros.destroy_subscription(sub)
 
 
 @needs_ros
-def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, tmp_path):
+def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from std_srvs.srv import Trigger
 
-    status = _collect(ros, DiagnosticArray, "/diagnostics")
+    status = collect(DiagnosticArray, "/diagnostics")
     sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
     ctrl = Proc("ros2", str(UR5_PAIR), "--out", str(tmp_path / "run"), *RT)
     try:
@@ -284,13 +295,17 @@ def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, tmp_path):
         assert client.wait_for_service(timeout_sec=60)
         reply = None
         for _ in range(100):  # until the controller has both arms' states
-            reply = client.call(Trigger.Request(), timeout_sec=10)
+            try:  # a reply can be lost while the service's reply path is still matching
+                reply = client.call(Trigger.Request(), timeout_sec=3)
+            except TimeoutError:
+                continue
             if reply.success or "no joint state yet" not in reply.message:
                 break
             time.sleep(0.1)
-        assert reply.success, reply.message
-        assert re.search(r"started: .* rad from the start pose \(tolerance 0.01 rad\)",
-                         reply.message)
+        assert reply is not None and reply.success, reply
+        # The node says each start reply on stderr, the first as it was given.
+        started = ctrl.wait_line(r"started: ")
+        assert re.search(r"started: .* rad from the start pose \(tolerance 0.01 rad\)", started)
         code, out = ctrl.finish()
         sim.wait_line(r"no command on .* zero effort")
     finally:
@@ -332,10 +347,10 @@ def _running_pair(tmp_path, ready, duration: float = 2.0):
 
 
 @needs_ros
-def test_killing_the_sim_stops_the_controller_within_5_periods(ros, tmp_path):
+def test_killing_the_sim_stops_the_controller_within_5_periods(collect, tmp_path):
     from std_msgs.msg import Float64MultiArray
 
-    commands = _collect(ros, Float64MultiArray, "/left/effort_controller/commands")
+    commands = collect(Float64MultiArray, "/left/effort_controller/commands")
     sim, ctrl = _running_pair(tmp_path, lambda: len(commands) > 0)
     try:
         sim.p.kill()
@@ -362,10 +377,11 @@ def test_killing_the_sim_stops_the_controller_within_5_periods(ros, tmp_path):
 
 
 @needs_ros
-def test_killing_the_controller_puts_the_sim_on_zero_effort_within_5_periods(ros, tmp_path):
+def test_killing_the_controller_puts_the_sim_on_zero_effort_within_5_periods(collect,
+                                                                           tmp_path):
     from sensor_msgs.msg import JointState
 
-    states = _collect(ros, JointState, "/left/joint_states")
+    states = collect(JointState, "/left/joint_states")
     sim, ctrl = _running_pair(tmp_path, lambda: any(np.abs(np.asarray(m.effort)).max() > 1.0
                                                     for m in states[-5:]))
     try:
