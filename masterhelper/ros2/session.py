@@ -78,7 +78,8 @@ class ControlSession:
         stale_periods: A joint state older than this many control steps stops the run.
         start_tolerance: Largest joint distance from the start pose at which the
             reference may start [rad or m].
-        unmet_tolerance: Unmet torque norm above which the run stops [N m].
+        unmet_tolerance: Unmet torque norm above which the run stops [N m] (on a
+            step from fresh states; steps on a stale one are the stale watchdog's).
     """
 
     def __init__(self, team: Team, topics: Sequence[ArmTopics], ref: Reference, controller,
@@ -256,7 +257,9 @@ class ControlSession:
             return self.stop(f"{where}: the controller returned non-finite torques")
         self.unmet_norm = step.unmet_norm
         self.saturated = [a.saturated for a in step.arms]
-        if step.unmet_norm > self.unmet_tolerance:
+        # Judged on steps from a fresh state: a state that stopped coming makes the
+        # reference run away from it, and that is the stale watchdog's to stop.
+        if step.unmet_norm > self.unmet_tolerance and not any(self.stale):
             return self.stop(f"{where}: unmet torque {step.unmet_norm:.3g} N m exceeds the "
                              f"tolerance {self.unmet_tolerance:g} N m")
         self._record(k, qs, vs, sample, step)
