@@ -27,7 +27,7 @@ import numpy as np
 
 from ..control.allocator import allocator_names
 from ..errors import close_matches
-from ..motion.planning import Reference
+from ..motion.planning import Reference, plan_once
 from .assemble import reference_for
 from .capacity_eval import (
     LIMIT_TOL,
@@ -108,7 +108,8 @@ def evaluate(scenario: Scenario, allocators: Sequence[str] | None = None, *,
         raise CapacityError("--order", order, "expected \"auto\" (or leave it out for "
                             "the scenario's order)")
     if ref is None:
-        ref = reference_for(scenario)
+        with plan_once():
+            ref = reference_for(scenario)
     search = None
     if order == "auto" or getattr(scenario, "order_auto", False):
         search = best_order(scenario, ref, tolerance=tolerance)

@@ -176,14 +176,18 @@ class Evaluator:
                 return bad
         return None
 
-    def margins(self, mass: float) -> tuple[Violation | None, np.ndarray]:
+    def margins(self, mass: float, stop_at_failure: bool = False
+                ) -> tuple[Violation | None, np.ndarray]:
         """Every instant at ``mass``: the first failure (None if all carried) and each
         arm's torque margin, ``min_j (limit_j - |L tau|_j) / limit_j``, shape (m, N)
-        (NaN for an arm without limits, or where the step failed)."""
+        (NaN for an arm without limits, or where the step failed; with
+        ``stop_at_failure``, also after the first failure, where it stops)."""
         ctrl = self.controller(mass)
         out = np.full((len(self.arms), len(self.times)), np.nan)
         first = None
         for k in range(len(self.times)):
+            if first is not None and stop_at_failure:
+                break
             try:
                 step = self.step(ctrl, k)
             except InfeasibleAllocation as exc:

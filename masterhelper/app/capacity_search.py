@@ -206,7 +206,7 @@ def capacity(scenario: Scenario, ref: Reference, allocator: str,
             continue
         # lo must hold on every instant, not only on the sample.
         if margins:
-            bad, series = ev.margins(lo)
+            bad, series = ev.margins(lo, stop_at_failure=True)  # a failure: series unused
         else:
             bad, series = ev.check(lo, range(n)), None
         if bad is None:
