@@ -2,7 +2,9 @@
 
 The controller is :func:`masterhelper.app.runner.controller_for`'s, so every
 allocator, its options and its robust variant run as in ``masterhelper run``
-(and options that factory gains later, with it). Per period (:class:`Pacer`,
+(and options that factory gains later, with it); the object-level feedback
+(``control.object_feedback``) is ``object_feedback_for``'s, fed by the object
+pose topic. Per period (:class:`Pacer`,
 absolute deadlines): serve messages until the deadline, then
 :meth:`ControlSession.tick` on the newest joint states, publish each arm's
 effort, record what the loop measured of itself. Topics: :mod:`.topics`.
@@ -26,6 +28,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ..app.assemble import object_feedback_for
 from ..app.order import resolve_order
 from ..app.outputs import check_writable
 from ..app.runner import controller_for, reference_for
@@ -161,14 +164,17 @@ def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: st
     topics = arm_topics(scenario)
     ref = reference_for(scenario)
     ctrl = controller_for(scenario, allocator)
+    feedback = object_feedback_for(scenario)
+    measurements = measurements_of(ctrl) + (("object_pose",) if feedback is not None else ())
     session = ControlSession(scenario.team, topics, ref, ctrl, stale_periods=stale_periods,
-                             start_tolerance=start_tolerance, unmet_tolerance=unmet_tolerance)
+                             start_tolerance=start_tolerance, unmet_tolerance=unmet_tolerance,
+                             object_feedback=feedback)
     session.warm_up()
     set_realtime(rt_priority)
     stats = LoopStats(scenario.control_dt)
     wall = time.perf_counter()
     with RosContext() as ros:
-        node = ros.add(ControllerNode(session, ros.context, measurements_of(ctrl)))
+        node = ros.add(ControllerNode(session, ros.context, tuple(dict.fromkeys(measurements))))
         say(f"{scenario.name}: {allocator} at {1 / scenario.control_dt:g} Hz; reading "
             + ", ".join(dict.fromkeys(t.joint_states for t in topics)) + "; start: "
             + ("automatic at the start pose" if autostart else
@@ -182,7 +188,7 @@ def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: st
         f"complete: {len(log.t)} steps")
     summary, files = write_run(scenario, out_dir, allocator, ctrl, log, stats.summary(),
                                topics, wall, plots=plots, replay=replay,
-                               wrenches_measured="wrench" in measurements_of(ctrl))
+                               wrenches_measured="wrench" in measurements)
     return ControlResult(out_dir, summary, log, files)
 
 

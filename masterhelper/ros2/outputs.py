@@ -8,7 +8,7 @@ folder that appears whole (:func:`~masterhelper.app.outputs.staged_dir`).
 What the log holds, measured from ROS: joint states as received; ``applied``
 is the effort the joint states report (the commanded torque where they carry
 none); the object pose is the master's tool placement times its grasp's
-inverse (or the object-pose topic's, where the controller reads it); the
+inverse (a measured pose may be noisy; the object feedback reads that); the
 constraint residual is the largest gap between the object poses the arms'
 tools imply; ``wrenches`` are the F/T sensors' where read, else zero (so the
 internal-force entries are then zero too, and ``ros2.wrenches`` says so).

@@ -33,6 +33,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from ..app.assemble import sensors_for
 from ..app.runner import plant_for, reference_for
 from ..app.scenario import Scenario
 from ..sim.plants import make_sensor
@@ -120,7 +121,8 @@ def serve(scenario: Scenario, *, stale_periods: int = 3, duration: float = 0.0,
         stale_periods: More periods than this without a command: zero effort.
         duration: Stop after this long [s, wall time]; 0: until a signal.
         sensors: Also publish each tool's wrench and the object pose every period
-            (three more messages a period: off unless a controller reads them).
+            (three more messages a period). A scenario with ``[sensors]`` always
+            publishes them, as its sensors read them (noise, rate), once released.
         rt_priority: SCHED_FIFO priority of the loop (:func:`set_realtime`); 0: off.
         say: Where one-line messages go (stderr if None).
 
@@ -143,6 +145,7 @@ def serve(scenario: Scenario, *, stale_periods: int = 3, duration: float = 0.0,
     plant.advance([np.zeros(a.nv) for a in team.arms], scenario.control_dt, scenario.sim_dt)
     plant.reset(q0, v0, start.object_poses[0], start.object_twists[0])
     dt = scenario.control_dt
+    suite = sensors_for(scenario)  # [sensors]: served with their noise and rate
     set_realtime(rt_priority)
     stats = LoopStats(dt)
     events: list[str] = []
@@ -203,7 +206,15 @@ def serve(scenario: Scenario, *, stale_periods: int = 3, duration: float = 0.0,
             read_q, read_v = sensor.read(qs, vs)
             now = time.time()
             node.publish_state(read_q, read_v, applied, now)
-            if sensors:
+            if suite is not None and released:
+                readings = suite.read(plant)
+                pose = readings.get("object_pose", plant.object_pose())
+                ft = readings.get("wrist_ft")
+                if ft is not None:
+                    wrenches = np.zeros((team.m, 6))
+                    wrenches[:, team.rows] = ft
+                node.publish_sensors(wrenches, pose, now)
+            elif sensors or suite is not None:
                 node.publish_sensors(wrenches, plant.object_pose(), now)
             stats.add(wake, time.perf_counter() - wake, skipped=max(0, periods - 1))
             if k % status_every == 0:

@@ -80,12 +80,17 @@ class ControlSession:
             reference may start [rad or m].
         unmet_tolerance: Unmet torque norm above which the run stops [N m] (on a
             step from fresh states; steps on a stale one are the stale watchdog's).
+        object_feedback: The scenario's object-level feedback
+            (:class:`~masterhelper.control.object_feedback.ObjectPoseFeedback`, as
+            ``masterhelper.app.runner`` builds it) or None; it corrects each step's
+            reference from the newest ``object_pose`` measurement, as in a run.
     """
 
     def __init__(self, team: Team, topics: Sequence[ArmTopics], ref: Reference, controller,
                  *, stale_periods: int = 3, start_tolerance: float = 0.01,
-                 unmet_tolerance: float = 1e-6):
+                 unmet_tolerance: float = 1e-6, object_feedback=None):
         self.team, self.topics, self.ref, self.controller = team, list(topics), ref, controller
+        self.object_feedback = object_feedback
         self.maps = [JointMap(t) for t in self.topics]
         self.stale_periods = int(stale_periods)
         self.start_tolerance = float(start_tolerance)
@@ -197,6 +202,8 @@ class ControlSession:
         if not dist <= self.start_tolerance:
             return False, f"refused: {where} (tolerance {self.start_tolerance:g} rad)"
         self.started = True
+        if self.object_feedback is not None:
+            self.object_feedback.begin()
         return True, f"started: {where} (tolerance {self.start_tolerance:g} rad)"
 
     # ---------------------------------------------------------------- ticks
@@ -248,8 +255,16 @@ class ControlSession:
         qs = [r.q for r in self.latest]
         vs = [r.v for r in self.latest]
         sample = ReferenceSample.of(self.ref, k)
+        state = TeamState(self.team, qs, vs)
+        if self.object_feedback is not None:
+            measured = self.extra.get("object_pose")
+            if measured is None:
+                return self.stop(f"{where}: the object feedback has no object pose yet "
+                                 "(nothing received on its PoseStamped topic)")
+            sample = self.object_feedback.correct(state, sample, self.ref.object_poses[k],
+                                                  measured)
         try:
-            step = self.controller.allocate(TeamState(self.team, qs, vs), sample)
+            step = self.controller.allocate(state, sample)
         except MasterHelperError as exc:
             return self.stop(f"{where}: {exc}")
         torques = step.torques
@@ -269,8 +284,7 @@ class ControlSession:
         team = self.team
         poses = [team.arms[i].tool_placement(q) * team.grasps[i].inverse()
                  for i, q in enumerate(qs)]
-        measured = self.extra.get("object_pose")
-        pose = measured if isinstance(measured, pin.SE3) else poses[0]
+        pose = poses[0]  # the master's tool and grasp (a measurement may be noisy)
         err = pin.log6(self.ref.object_poses[k].actInv(pose)).vector
         gaps = [pin.log6(poses[0].actInv(p)).vector for p in poses[1:]]
         res_p = max((float(np.linalg.norm(g[:3])) for g in gaps), default=0.0)
@@ -308,5 +322,8 @@ class ControlSession:
 
     def log(self) -> Log:
         """The run's log so far (rows of the steps computed)."""
-        return self.rec.finish(self.rec.filled, complete=self.complete,
-                               stop_reason=self.stop_reason)
+        log = self.rec.finish(self.rec.filled, complete=self.complete,
+                              stop_reason=self.stop_reason)
+        if self.object_feedback is not None:
+            log.sensors.update(self.object_feedback.arrays(len(log.t)))
+        return log
