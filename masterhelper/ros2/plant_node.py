@@ -122,7 +122,7 @@ def serve(scenario: Scenario, *, stale_periods: int = 3, duration: float = 0.0,
         duration: Stop after this long [s, wall time]; 0: until a signal.
         sensors: Also publish each tool's wrench and the object pose every period
             (three more messages a period). A scenario with ``[sensors]`` always
-            publishes them, as its sensors read them (noise, rate), once released.
+            publishes them, as its sensors read them (noise, rate).
         rt_priority: SCHED_FIFO priority of the loop (:func:`set_realtime`); 0: off.
         say: Where one-line messages go (stderr if None).
 
@@ -206,7 +206,7 @@ def serve(scenario: Scenario, *, stale_periods: int = 3, duration: float = 0.0,
             read_q, read_v = sensor.read(qs, vs)
             now = time.time()
             node.publish_state(read_q, read_v, applied, now)
-            if suite is not None and released:
+            if suite is not None:
                 readings = suite.read(plant)
                 pose = readings.get("object_pose", plant.object_pose())
                 ft = readings.get("wrist_ft")

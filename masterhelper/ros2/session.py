@@ -199,6 +199,8 @@ class ControlSession:
         dist, where = self.start_distance()
         if math.isinf(dist):
             return False, f"refused: {where}"
+        if self.object_feedback is not None and "object_pose" not in self.extra:
+            return False, "refused: the object feedback has no object pose yet"
         if not dist <= self.start_tolerance:
             return False, f"refused: {where} (tolerance {self.start_tolerance:g} rad)"
         self.started = True
