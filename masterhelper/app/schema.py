@@ -73,6 +73,19 @@ CORE: dict[str, dict[str, Key]] = {
         "position_limit": Key("any", "urdf", "per-joint position limits [rad]: a list of "
                               "[lower, upper] pairs or numbers x (|q| <= x), one per joint, "
                               "\"urdf\" (the URDF's) or \"none\""),
+        "ros2": Key("table", {}, "[arms.ros2]: the arm's ROS 2 topics (`masterhelper ros2`)"),
+    },
+    "arms.ros2": {
+        "joint_states": Key("str", "/<arm>/joint_states", "sensor_msgs/JointState topic "
+                            "(joint_state_broadcaster); joints matched by name"),
+        "controller": Key("str", "effort_controller", "name of the arm's effort controller "
+                          "(effort_controllers/JointGroupEffortController)"),
+        "commands": Key("str", "/<arm>/<controller>/commands", "std_msgs/Float64MultiArray "
+                        "effort command topic, values in `joints` order [N m]"),
+        "joints": Key("any", None, "the arm's joint names on ROS, in the model's joint order "
+                      "(default: the model's own names)"),
+        "wrench": Key("str", "/<arm>/ft_sensor/wrench", "geometry_msgs/WrenchStamped topic "
+                      "of a wrist F/T sensor (read only where a sensor asks for it)"),
     },
     "ring": {
         "m": Key("int", 6, "number of arms", positive=True),

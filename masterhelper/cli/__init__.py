@@ -17,7 +17,19 @@ import sys
 from .. import __version__
 from ..app.provenance import command_line
 from ..errors import MasterHelperError
-from . import capacity, check, compare, demo, replay, run, scenarios, sweep, verify
+from . import (
+    capacity,
+    check,
+    compare,
+    demo,
+    replay,
+    ros2,
+    ros2_sim,
+    run,
+    scenarios,
+    sweep,
+    verify,
+)
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -46,7 +58,7 @@ examples:
 #: Command modules by name, in ``--help`` order.
 COMMANDS = {"run": run, "verify": verify, "check": check, "compare": compare,
             "scenarios": scenarios, "replay": replay, "demo": demo, "sweep": sweep,
-            "capacity": capacity}
+            "capacity": capacity, "ros2": ros2, "ros2-sim": ros2_sim}
 
 
 def build_parser() -> argparse.ArgumentParser:
