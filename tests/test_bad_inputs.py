@@ -3,16 +3,20 @@ code 2, one line on stderr naming the field and the bad value, no traceback, and
 nothing written.
 
 Each case is a bundled scenario with one textual edit (or a bad command line),
-written to a temporary folder and run as ``masterhelper run FILE --out DIR`` by
-the real entry point in a subprocess: what C++ loaders print on file descriptor 2,
-Python warnings and tracebacks all show there, and in-process runs under pytest
-would hide some of them.
+written to a temporary folder and run as ``masterhelper run FILE --out DIR``.
+Every case runs in-process through :func:`main`, with file descriptors 1 and 2
+captured (what C++ loaders print shows there too) and the warnings the command
+emits recorded. A few cases also run through the real entry point in a
+subprocess, for what only a fresh interpreter shows: its exit code, its
+standard error as a user sees it (Python's default warning filters, C++
+loaders writing to file descriptor 2) and no traceback.
 """
 
 from __future__ import annotations
 
 import subprocess
 import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -446,14 +450,48 @@ def _check(case: Bad, code: int, out: str, err: str, before: dict, tmp: Path,
     assert _tree(tmp) == before, "the run left files behind"
 
 
+#: Cases also run by the real entry point in a subprocess: the C++ URDF loader on a
+#: broken and a joint-less file, a robot looked up by name, a file that is not
+#: UTF-8, an argparse error and a bad --set, a scenario value, a run failing in
+#: planning with the default output folder, and a corrupt log given to replay.
+SUBPROCESS_CASES = ["urdf-malformed", "urdf-without-joints", "unknown-robot-name", "not-utf8",
+                    "unknown-subcommand", "set-without-equals", "mass-negative",
+                    "trajectory-outside-workspace-default-out", "replay-corrupt-log"]
+
+
+def _main_in_process(argv: list[str]) -> int:
+    """``main(argv)`` as the entry point runs it: argparse's exit is the exit code."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 1
+
+
 @pytest.mark.parametrize("case_id", list(CASES))
-def test_bad_input_exits_2_with_one_line(case_id, tmp_path):
+def test_bad_input_exits_2_with_one_line(case_id, tmp_path, monkeypatch, capfd):
+    case = CASES[case_id]
+    argv, out_dir = _prepare(case, tmp_path)
+    before = _tree(tmp_path)
+    monkeypatch.chdir(tmp_path)  # as the subprocess runs: default output folders land here
+    with warnings.catch_warnings(record=True) as caught:  # the filters in effect stay
+        code = _main_in_process(argv)
+    out, err = capfd.readouterr()
+    print(f"{case_id}: {err.strip()}")  # the catalogue, with -rA or -s
+    # A warning the command emits would be a second line on the user's stderr
+    # (deprecations are hidden from users by Python's default filters).
+    shown = [f"{w.category.__name__}: {w.message}" for w in caught
+             if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning))]
+    assert not shown, shown
+    _check(case, code, out, err, before, tmp_path, out_dir)
+
+
+@pytest.mark.parametrize("case_id", SUBPROCESS_CASES)
+def test_bad_input_through_the_entry_point(case_id, tmp_path):
     case = CASES[case_id]
     argv, out_dir = _prepare(case, tmp_path)
     before = _tree(tmp_path)
     proc = subprocess.run([sys.executable, "-m", "masterhelper", *argv], cwd=tmp_path,
                           capture_output=True, text=True, timeout=120)
-    print(f"{case_id}: {proc.stderr.strip()}")  # the catalogue, with -rA or -s
     _check(case, proc.returncode, proc.stdout, proc.stderr, before, tmp_path, out_dir)
 
 
@@ -475,4 +513,4 @@ def test_check_rejects_every_bad_scenario(case_id, tmp_path, capsys):
 
 
 def test_catalogue_is_large():
-    assert len(CASES) >= 30
+    assert len(CASES) >= 30 and set(SUBPROCESS_CASES) <= set(CASES)

@@ -19,8 +19,6 @@ import pytest
 
 from masterhelper.app import sweep as sw
 from masterhelper.app.outputs import OutputError, load_log
-from masterhelper.app.schema import SCHEMA
-from masterhelper.errors import MasterHelperError
 
 distributed = pytest.importorskip("distributed")
 
@@ -107,13 +105,11 @@ def test_plan_validates_every_point_and_rejects_clashes():
         sw.plan_sweep("paper_planar", ["simulation.duration=0.1"], sets=TINY)
     with pytest.raises(sw.GridError, match="did you mean 'qp'"):
         sw.plan_sweep("paper_planar", ["payload.mass=4"], allocators=["qpp"])
-    if sw.SEED_KEY.split(".")[0] not in SCHEMA[""]:
-        # Until scenarios have plant keys (issue #7), --seeds is rejected like any unknown key.
-        with pytest.raises(MasterHelperError, match=r"plant.seed=0: .*\[plant\]: unknown key"):
-            sw.plan_sweep("paper_planar", ["payload.mass=4"], sets=TINY, seeds=2)
-    else:  # pragma: no cover - once #7 has landed
-        seeded = sw.plan_sweep("paper_planar", ["payload.mass=4"], sets=TINY, seeds=2)
-        assert [p.overrides({})[sw.SEED_KEY] for p in seeded.points] == [0, 1]
+    # --seeds N runs every point with plant.seed = 0 .. N-1.
+    seeded = sw.plan_sweep("paper_planar", ["payload.mass=4"], sets=TINY, seeds=2)
+    assert sw.SEED_KEY == "plant.seed"
+    assert [p.overrides({})[sw.SEED_KEY] for p in seeded.points] == [0, 1]
+    assert [p.seed for p in seeded.points] == [0, 1]
 
 
 def test_flatten_names_every_number():
@@ -193,18 +189,17 @@ def test_an_exception_on_the_worker_is_a_row(client):
     assert row["payload.mass"] == "4.0"
 
 
-def test_seeds_set_the_seed_key(client, tmp_path, monkeypatch):
-    # plant.seed lands with issue #7; an existing key stands in for it here (the client
-    # builds each point's overrides, so the patch reaches the workers).
-    monkeypatch.setattr(sw, "SEED_KEY", "trajectory.t0")
-    result = sw.sweep("paper_planar", ["payload.mass=4.0"], sets=TINY, seeds=2,
+def test_seeds_set_the_plant_seed(client, tmp_path):
+    # The seed draws the measurement noise: with noise on, two seeds give two runs.
+    noisy = {**TINY, "plant.noise_q": 1e-4, "plant.noise_v": 1e-3}
+    result = sw.sweep("paper_planar", ["payload.mass=4.0"], sets=noisy, seeds=2,
                       client=client, out_dir=tmp_path / "sw")
     assert [r["seed"] for r in result.rows] == ["0", "1"]
     for r in result.rows:
-        _same_as_direct(r, {**TINY, "payload.mass": 4.0, "trajectory.t0": int(r["seed"])},
+        _same_as_direct(r, {**noisy, "payload.mass": 4.0, "plant.seed": int(r["seed"])},
                         "master-helper")
     assert result.rows[0]["sum_sq_torque"] != result.rows[1]["sum_sq_torque"]
-    assert result.info["seed_key"] == "trajectory.t0"
+    assert result.info["seed_key"] == "plant.seed"
 
 
 def test_resume_recomputes_nothing(client, tmp_path):

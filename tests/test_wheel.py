@@ -1,8 +1,12 @@
 """The package as a user gets it: a wheel installed (not editable) into a fresh venv.
 
-Builds the wheel, installs it with its dependencies into a new virtual
-environment, and runs the CLI from an empty folder: the bundled scenarios and
-robots must come from inside the package.
+Builds the wheel, installs it into a new virtual environment, and runs the CLI
+from an empty folder: the bundled scenarios and robots must come from inside
+the package. The wheel is installed without its dependencies; the heavy ones
+(Pinocchio, MuJoCo, meshcat, ...) are made visible to the new venv as plain
+path entries to this test's own site-packages (no ``.pth`` of theirs runs, so
+an editable install of masterhelper there stays invisible), and ``pip check``
+proves that the wheel's declared requirements are met by them.
 """
 
 from __future__ import annotations
@@ -12,11 +16,18 @@ import os
 import subprocess
 import sys
 import venv
+import zipfile
 from pathlib import Path
 
 import pytest
 
 from conftest import ROOT
+
+
+def _site_dirs() -> list[str]:
+    """This interpreter's site-packages folders (a venv's, the cmeel prefix's), in order."""
+    return [p for p in sys.path if Path(p).name in ("site-packages", "dist-packages")
+            and Path(p).is_dir() and not Path(p).resolve().is_relative_to(ROOT.resolve())]
 
 
 @pytest.fixture(scope="module")
@@ -30,10 +41,16 @@ def installed(tmp_path_factory):
                     "-q", "-w", str(dist), str(ROOT)], check=True, timeout=900)
     wheel = next(dist.glob("masterhelper-*.whl"))
     env_dir = tmp / "venv"
-    venv.EnvBuilder(with_pip=True).create(env_dir)
+    venv.EnvBuilder(with_pip=False).create(env_dir)
     py = env_dir / "bin" / "python"
-    subprocess.run([str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check",
-                    str(wheel)], check=True, timeout=900)
+    site = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_path("
+                                "'purelib'))"], capture_output=True, text=True,
+                               check=True).stdout.strip())
+    (site / "test-dependencies.pth").write_text("\n".join(_site_dirs()) + "\n")
+    # This environment's pip installs into the new venv (--python), a real wheel install.
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q",
+                    "--no-deps", "--no-index", "--disable-pip-version-check", str(wheel)],
+                   check=True, timeout=900)
     return env_dir / "bin" / "masterhelper"
 
 
@@ -44,8 +61,6 @@ def _run(exe: Path, args: list[str], cwd: Path, timeout: float = 600):
 
 
 def test_wheel_holds_the_compiled_part_and_the_bundled_files(installed):
-    import zipfile
-
     wheel = next(installed.parents[2].glob("dist/masterhelper-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     assert any(n.startswith("masterhelper/_cascade") and n.endswith(".so") for n in names)
@@ -58,7 +73,21 @@ def test_installed_wheel_is_not_the_source_tree(installed, tmp_path):
     out = subprocess.run([str(py), "-c", "import masterhelper; print(masterhelper.__file__)"],
                          cwd=tmp_path, capture_output=True, text=True, check=True)
     path = Path(out.stdout.strip()).resolve()
-    assert "site-packages" in path.parts and ROOT not in path.parents
+    venv_root = installed.parents[1].resolve()
+    assert "site-packages" in path.parts and venv_root in path.parents
+    assert ROOT not in path.parents
+
+
+def test_installed_wheel_declares_what_it_needs(installed, tmp_path):
+    """``pip check`` in the new venv: every requirement the wheel declares is met."""
+    py = installed.parent / "python"
+    out = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "check"],
+                         cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    meta = subprocess.run([str(py), "-c", "import importlib.metadata as m; "
+                           "print(m.distribution('masterhelper').requires)"],
+                          cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert "pin==4.1.0" in meta.stdout and "mujoco" in meta.stdout
 
 
 def test_scenarios_lists_the_bundled_ones_from_an_empty_folder(installed, tmp_path):
