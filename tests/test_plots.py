@@ -1,4 +1,4 @@
-"""masterhelper.plots: the figures of a run are written, atomically, and show data.
+"""masterhelper.app.plots: the figures of a run are written, atomically, and show data.
 
 A short run of the paper's planar two-arm task (Gao & Cheng 1991, Section 6)
 gives a real log; a synthetic six-arm log exercises the one-row-per-helper

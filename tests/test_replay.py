@@ -1,4 +1,4 @@
-"""Tests of masterhelper.replay: the replay page and the live server.
+"""Tests of masterhelper.app.replay: the replay page and the live server.
 
 The scenes are (a) two UR5s facing each other 1.2 m apart, moving along a
 short sinusoidal joint motion sampled at 1 kHz, with a box between their

@@ -1,5 +1,5 @@
-"""End to end: `masterhelper run` and `verify` on the paper's scenario (issue #3's
-acceptance) and the contract of summary.json."""
+"""End to end: `masterhelper run` and `verify` on the paper's scenario, and the
+contract of summary.json."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The bundled scenarios: each checks, verifies against Pinocchio and runs within its
-limits (issue #4's acceptance for the 6-DOF teams)."""
+limits (the 6-DOF teams included)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Figures of a run, after Gao & Cheng (1991), Figs. 7-9.
 
-:func:`write_plots` turns a :class:`~masterhelper.simulator.Log` into PNG files:
+:func:`write_plots` turns a :class:`~masterhelper.sim.log.Log` into PNG files:
 
 * ``master_torques.png`` (Fig. 7): per master joint, the applied and the
   required torque against the limits, clipped intervals shaded;

@@ -77,7 +77,7 @@ def write_replay_html(
             folder, then ``os.replace``); its folder is created if missing.
         arms: Objects with ``.name`` (str), ``.model`` (``pin.Model`` whose
             universe frame is the world) and ``.visual_model``
-            (``pin.GeometryModel`` or None), e.g. :class:`masterhelper.arm.Arm`.
+            (``pin.GeometryModel`` or None), e.g. :class:`masterhelper.model.arm.Arm`.
         payload_shape: The payload's shape in its own frame:
             ``{"type": "box", "size": [lx, ly, lz]}``,
             ``{"type": "cylinder", "radius": r, "length": l}`` (axis along z) or

@@ -44,8 +44,7 @@ from pathlib import Path
 from ..errors import MasterHelperError, close_matches
 from .outputs import OutputError, check_writable, write_bytes, write_json
 
-#: Override that carries a point's seed (the plant keys of issue #7). Until a
-#: scenario knows it, ``--seeds`` is rejected by the validation like any unknown key.
+#: Override that carries a point's seed: the seed of the plant's measurement noise.
 SEED_KEY = "plant.seed"
 
 #: Columns every row has, after the swept keys.

@@ -47,7 +47,7 @@ Consequences a reader should know:
   ``-(p_i x f)/m``-type moments at its grasp, equal and opposite between
   grasps on either side of O. For a bar held at both ends these bend the bar;
   the virtual linkage reports them as internal moments, not as squeezing.
-* :meth:`masterhelper.team.Team.internal_wrench` (each arm's wrench at O minus
+* :meth:`masterhelper.model.team.Team.internal_wrench` (each arm's wrench at O minus
   an equal share) is the null-space part of the Erhart–Hirche inverse: it
   counts unequal load shares as internal. This module does not; it answers
   "how hard do the arms pull apart or push together along each member".
@@ -67,7 +67,7 @@ idea only in rule 1 (least-squares grasp forces). For S. Erhart and
 S. Hirche, "Internal force analysis and load distribution for cooperative
 multi-robot manipulation" (IEEE T-RO 31(5), 2015), the search found only the
 title page; their non-squeezing load distribution is the one implemented in
-:class:`masterhelper.allocation.ErhartHircheController` and described there.
+:class:`masterhelper.control.baselines.ErhartHircheController` and described there.
 Their analysis is not restated here beyond that class's docstring. A 2026
 preprint (J. Flight and C. Gosselin, arXiv:2603.11431) also surfaced; its
 abstract says it identifies shortcomings in current load-distribution
@@ -279,7 +279,7 @@ class VirtualLinkage:
 
     @classmethod
     def of(cls, team) -> VirtualLinkage:
-        """The virtual linkage of a :class:`masterhelper.team.Team`'s grasps."""
+        """The virtual linkage of a :class:`masterhelper.model.team.Team`'s grasps."""
         return cls(team.grasps, team.planar)
 
     @property

@@ -6,7 +6,7 @@ The model is built from the team itself, not written per robot:
   with visual and collision elements stripped (dynamics only) and
   ``fusestatic="false"`` so massless tool links stay bodies; it is attached under
   a frame at ``arm.base_placement`` with its names prefixed ``<arm>/``;
-* the joints the :class:`~masterhelper.arm.Arm` locked (``arm.locked_joints``)
+* the joints the :class:`~masterhelper.model.arm.Arm` locked (``arm.locked_joints``)
   are removed and their values baked into the child bodies' placements; mimic
   equalities the importer creates are removed (Pinocchio ignores mimic tags);
 * every joint loses what the importer adds beyond Pinocchio's model: position
