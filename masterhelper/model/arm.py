@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import io
 import os
 import sys
@@ -173,13 +174,9 @@ class Arm:
         names = robot_data_names()
         if robot not in names:
             raise RobotNotFound(robot, "not an example-robot-data robot", names)
-        import example_robot_data
-
-        with _quiet():
-            wrapper = example_robot_data.load(robot)
-        model = wrapper.model
+        model, visual_model = _robot_data(robot)
         return cls(model, name=name or robot, tool_frame=tool_frame,
-                   visual_model=wrapper.visual_model if with_visuals else None,
+                   visual_model=visual_model if with_visuals else None,
                    source=robot, **kwargs)
 
     @classmethod
@@ -364,6 +361,18 @@ def _hint(name: str, available: Sequence[str]) -> str:
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
+
+
+@functools.cache
+def _robot_data(robot: str) -> tuple[pin.Model, pin.GeometryModel]:
+    """example-robot-data's model and visual geometry of ``robot``, loaded once per
+    process (parsing the URDF and its meshes takes about a second); each
+    :class:`Arm` works on copies of them."""
+    import example_robot_data
+
+    with _quiet():
+        wrapper = example_robot_data.load(robot)
+    return wrapper.model, wrapper.visual_model
 
 
 @contextlib.contextmanager
