@@ -26,8 +26,11 @@ $(STAMP): pyproject.toml CMakeLists.txt $(wildcard src/*.cpp)
 demo: $(STAMP)
 	$(VENV)/bin/masterhelper demo
 
+# On every core (pytest-xdist), a test file's tests on one worker (--dist loadfile), so
+# that a module-scoped fixture (a simulated run, a Dask cluster, the built wheel) is
+# built once.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check masterhelper tests benchmarks robots
