@@ -6,13 +6,11 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,9 +20,8 @@ from masterhelper.app.outputs import OutputError, load_log
 
 distributed = pytest.importorskip("distributed")
 
-#: Dask's console script, beside this Python's (a venv) or on the PATH.
-DASK = str(Path(sys.executable).parent / "dask") if (Path(sys.executable).parent
-                                                    / "dask").is_file() else shutil.which("dask")
+#: Dask's command line, of this Python's own dask (``dask scheduler``, ``dask worker``).
+DASK = (sys.executable, "-m", "dask")
 #: Tiny runs: 20 control steps of the paper's planar pair (its master saturates).
 TINY = {"simulation.duration": 0.02}
 SKIP = ("wall_time_s", "worker")  # the only cells that differ between two runs of a point
@@ -276,17 +273,16 @@ def dask_cli_cluster(tmp_path_factory):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     logs = tmp_path_factory.mktemp("dask-cli")
-    assert DASK, "no `dask` console script (pip distributed)"
     procs, files = [], []
     try:
         files.append((logs / "scheduler.log").open("w"))
         procs.append(subprocess.Popen(
-            [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard",
+            [*DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard",
              "--dashboard-address", "127.0.0.1:0"],  # its HTTP health routes: loopback too
             stdout=subprocess.DEVNULL, stderr=files[-1], start_new_session=True))
         files.append((logs / "worker.log").open("w"))
         procs.append(subprocess.Popen(
-            [DASK, "worker", address, "--nworkers", "2", "--nthreads", "1", "--host",
+            [*DASK, "worker", address, "--nworkers", "2", "--nthreads", "1", "--host",
              "127.0.0.1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0",
              "--death-timeout", "60"],
             stdout=subprocess.DEVNULL, stderr=files[-1], start_new_session=True))
