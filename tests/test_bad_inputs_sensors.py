@@ -1,4 +1,4 @@
-"""The bad-input catalogue of sensors, object feedback and the settle (#19): each case
+"""The bad-input catalogue of sensors, object feedback and the settle: each case
 is a bundled scenario with ``--set`` overrides, run in-process by the CLI's
 ``main([...])``; it must exit 2 with one line naming the field and the bad value,
 and write nothing."""

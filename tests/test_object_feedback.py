@@ -1,4 +1,4 @@
-"""Object-level feedback and the settle from rest (#19).
+"""Object-level feedback and the settle from rest.
 
 Tier 1: the correction is the derivation's (control/object_feedback.py): the
 corrected joint references put every tool at ``X_d exp6(-u) g_i`` to first order.

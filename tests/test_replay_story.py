@@ -1,4 +1,4 @@
-"""Tests of the replay's story (issue #21) on ur5_pair_box.
+"""Tests of the replay's story on ur5_pair_box.
 
 One short run is shared by the module (``payload.mass = 11`` kg: the master's
 wrist_1 joint is clipped from the start until about 1.7 s, then nothing is

@@ -1,4 +1,4 @@
-"""Sensors (#19): wrist force/torque and object pose, what they read and their noise.
+"""Sensors: wrist force/torque and object pose, what they read and their noise.
 
 Tier 1: MuJoCo's own force/torque sensor at a tool site is the weld's constraint
 force on the object, moved to the tool frame by Pinocchio's SE3 action.

@@ -19,8 +19,7 @@ from ..errors import MasterHelperError, close_matches
 from .overrides import toml_value
 from .scenario import load
 
-#: Override that carries a point's seed (the plant keys of issue #7). Until a
-#: scenario knows it, ``--seeds`` is rejected by the validation like any unknown key.
+#: Override that carries a point's seed: the seed of the plant's measurement noise.
 SEED_KEY = "plant.seed"
 
 class GridError(MasterHelperError):
