@@ -25,9 +25,11 @@ from conftest import ROOT
 
 
 def _site_dirs() -> list[str]:
-    """This interpreter's site-packages folders (a venv's, the cmeel prefix's), in order."""
+    """This interpreter's site-packages folders (a venv's, the cmeel prefix's), in order
+    (``make``'s .venv lies inside the checkout: site-packages folders are never the
+    source tree, and the new venv's own site-packages comes first on its path)."""
     return [p for p in sys.path if Path(p).name in ("site-packages", "dist-packages")
-            and Path(p).is_dir() and not Path(p).resolve().is_relative_to(ROOT.resolve())]
+            and Path(p).is_dir()]
 
 
 @pytest.fixture(scope="module")
