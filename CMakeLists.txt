@@ -47,7 +47,7 @@ find_package(nanobind CONFIG REQUIRED)
 
 # NOMINSIZE: nanobind would otherwise build with -Os (1.7x slower step).
 # No -march=native: the wheel's library is built for baseline x86-64.
-nanobind_add_module(_cascade NOMINSIZE src/cascade.cpp)
+nanobind_add_module(_cascade NOMINSIZE src/cascade.cpp src/closed_chain.cpp)
 target_link_libraries(_cascade PRIVATE pinocchio::pinocchio_default "${MH_BOOST_PYTHON}")
 # Find libpinocchio and boost_python in site-packages/cmeel.prefix/lib at run time.
 set_target_properties(_cascade PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib")

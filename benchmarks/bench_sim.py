@@ -1,13 +1,19 @@
-"""Wall time of the closed-chain simulation per simulated second, at the accuracy
-`masterhelper run` reports.
+"""Wall time of the closed-chain simulation next to its physics floor and its accuracy.
 
-For each scenario (default: the paper's), plans the reference once, then runs
-the simulation ``--repeats`` times and reports the median wall time per
-simulated second, split into the controller's share and the rest (Pinocchio's
-constrained dynamics, integration, logging), next to the run's accuracy
-(tracking error, tool–grasp residual) so that speed and accuracy are read
-together. A second row per scenario halves the simulation step to show what
-accuracy costs.
+For each scenario (default: the paper's and the UR5 pair), plans the reference
+once (``motion.planning.plan``, timed on its own), then, for each integrator
+(default: the plant's default and the first plant's "euler" at the scenario's
+``simulation.dt``), runs the simulation ``--repeats`` times and reports:
+
+* the median wall time, and the controller's share of it;
+* the physics floor: the run's ``pin.constraintDynamics`` calls (plant sub-steps
+  times the method's stages) times one such call on the plant's own closed chain
+  (same constraints and solver settings), timed from Python at the run's first
+  logged state (constraints satisfied) under its first held torques; and the
+  ratio wall / floor (everything above 1 is overhead: controller, log, Python);
+* the accuracy: the run's tracking error, and the object's largest distance from
+  a converged run of the same scenario (RK4, ``--converged-steps`` steps per
+  control period), which is the plant's own integration error.
 
 Usage::
 
@@ -25,6 +31,9 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+import pinocchio as pin
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -33,16 +42,43 @@ from machine_info import machine, versions  # noqa: E402
 
 from masterhelper.app import scenario as scenario_mod  # noqa: E402
 from masterhelper.app.outputs import summarize, write_bytes  # noqa: E402
-from masterhelper.app.runner import reference_for, simulator_for  # noqa: E402
+from masterhelper.app.runner import simulator_for  # noqa: E402
+from masterhelper.motion.planning import plan  # noqa: E402
+from masterhelper.sim.integrators import DEFAULT_INTEGRATOR, TABLEAUS  # noqa: E402
 
 
-def bench(name: str, sim_dt: float | None, repeats: int) -> dict:
-    """Median timings and the accuracy of one scenario at one simulation step."""
-    overrides = {} if sim_dt is None else {"simulation.dt": sim_dt}
-    sc = scenario_mod.load(name, overrides)  # Baumgarte gains follow the step
-    tic = time.perf_counter()
-    ref = reference_for(sc)
-    plan_s = time.perf_counter() - tic
+def constraint_dynamics_calls(sc, periods: int) -> int:
+    """``pin.constraintDynamics`` calls of a run of ``periods`` control periods."""
+    tableau = TABLEAUS.get(sc.integrator)
+    if tableau is None:  # "euler": one call per sub-step of simulation.dt
+        return periods * int(round(sc.control_dt / sc.sim_dt))
+    return periods * sc.rk_steps * tableau.stages
+
+
+def one_call_seconds(plant, log, ref, batch: int = 2000, batches: int = 7) -> float:
+    """Median time of one ``pin.constraintDynamics`` call from Python on the plant's
+    chain at the run's first logged state and torques [s]."""
+    q, v = plant.state_on_reference(ref, 0)  # the state the run starts (and logs) at
+    tau = plant.full_torque([log.tau[i][0] for i in range(plant.team.m)])
+    args = (plant.model, plant.data, q, v, tau, plant.constraints, plant.constraint_datas,
+            plant.settings)
+    times = []
+    for _ in range(batches):
+        tic = time.perf_counter()
+        for _ in range(batch):
+            pin.constraintDynamics(*args)
+        times.append((time.perf_counter() - tic) / batch)
+    return statistics.median(times)
+
+
+def object_positions(log) -> np.ndarray:
+    """The object's position at the end of every control period, (N, 3) [m]."""
+    return np.asarray(log.object_poses)[:, :3, 3]
+
+
+def bench(name: str, overrides: dict, ref, repeats: int, converged: np.ndarray) -> dict:
+    """Median timings, physics floor and accuracy of one scenario and integrator."""
+    sc = scenario_mod.load(name, overrides)
     walls, ctrl = [], []
     for _ in range(repeats):
         sim = simulator_for(sc)
@@ -50,55 +86,90 @@ def bench(name: str, sim_dt: float | None, repeats: int) -> dict:
         log = sim.run(ref)
         walls.append(time.perf_counter() - tic)
         ctrl.append(log.controller_seconds)
-    simulated = len(log.t) * sc.control_dt
-    s = summarize(scenario=sc.name, allocator=sc.allocator, team=sc.team, log=log,
-                  control_dt=sc.control_dt, sim_dt=sc.sim_dt, wall_time_s=statistics.median(walls))
     wall = statistics.median(walls)
+    periods = len(log.t)
+    simulated = periods * sc.control_dt
+    calls = constraint_dynamics_calls(sc, periods)
+    call_s = one_call_seconds(sim.plant, log, ref)
+    floor = calls * call_s
+    s = summarize(scenario=sc.name, allocator=sc.allocator, team=sc.team, log=log,
+                  control_dt=sc.control_dt, sim_dt=sc.sim_dt, wall_time_s=wall)
+    error = float(np.linalg.norm(object_positions(log) - converged, axis=1).max())
     return {
-        "scenario": sc.name, "arms": sc.team.m, "control_dt_s": sc.control_dt,
-        "sim_dt_s": sc.sim_dt, "simulated_s": simulated, "plan_s": plan_s,
-        "wall_per_sim_s": wall / simulated,
+        "scenario": sc.name, "arms": sc.team.m, "integrator": sc.integrator,
+        "rk_steps": sc.rk_steps if sc.integrator in TABLEAUS else None,
+        "control_dt_s": sc.control_dt, "sim_dt_s": sc.sim_dt, "simulated_s": simulated,
+        "wall_s": wall, "wall_per_sim_s": wall / simulated,
         "faster_than_real_time": simulated / wall,
         "controller": type(sim.controller).__name__,
         "controller_share": statistics.median(ctrl) / wall,
+        "constraint_dynamics_calls": calls, "one_call_s": call_s, "floor_s": floor,
+        "wall_over_floor": wall / floor,
         "max_position_error_m": s["tracking"]["max_position_error_m"],
+        "error_vs_converged_m": error,
         "max_position_residual_m": s["constraint"]["max_position_residual_m"],
         "repeats": repeats,
     }
 
 
 def markdown(report: dict) -> str:
-    lines = ["| scenario | arms | sim dt [ms] | wall / simulated s | x real time "
-             "| controller share | max pos err [mm] | max residual [m] | planning [s] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scenario | integrator | calls | one call [µs] | floor [s] | simulation [s] "
+             "| simulation / floor | controller share | x real time | tracking error [mm] "
+             "| error vs converged [mm] | max residual [m] | planning [s] "
+             "| planning / simulation |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["results"]:
-        lines.append(f"| {r['scenario']} | {r['arms']} | {1e3 * r['sim_dt_s']:g} | "
-                     f"{r['wall_per_sim_s']:.3f} | {r['faster_than_real_time']:.1f} | "
-                     f"{100 * r['controller_share']:.0f} % | "
-                     f"{1e3 * r['max_position_error_m']:.3g} | "
-                     f"{r['max_position_residual_m']:.2g} | {r['plan_s']:.2f} |")
-    return "\n".join(lines) + f"\n\nMachine: {report['machine']}; versions: {report['versions']}\n"
+        integ = r["integrator"] + (f" x{r['rk_steps']}" if r["rk_steps"] else
+                                   f" @ {1e3 * r['sim_dt_s']:g} ms")
+        plan_s = report["planning_s"][r["scenario"]]
+        lines.append(f"| {r['scenario']} | {integ} | {r['constraint_dynamics_calls']} | "
+                     f"{1e6 * r['one_call_s']:.2f} | {r['floor_s']:.3f} | {r['wall_s']:.3f} | "
+                     f"{r['wall_over_floor']:.2f} | {100 * r['controller_share']:.0f} % | "
+                     f"{r['faster_than_real_time']:.1f} | "
+                     f"{1e3 * r['max_position_error_m']:.5f} | "
+                     f"{1e3 * r['error_vs_converged_m']:.2g} | "
+                     f"{r['max_position_residual_m']:.2g} | {plan_s:.2f} | "
+                     f"{plan_s / r['wall_s']:.2f} |")
+    return ("\n".join(lines) + f"\n\nConverged: rk4 x{report['converged_steps']} per control "
+            f"period. Machine: {report['machine']}; versions: {report['versions']}\n")
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scenarios", nargs="+", default=["paper_planar"],
-                        help="bundled scenario names or files (default: paper_planar)")
+    parser.add_argument("--scenarios", nargs="+", default=["paper_planar", "ur5_pair_box"],
+                        help="bundled scenario names or files (default: paper_planar "
+                             "ur5_pair_box)")
+    parser.add_argument("--integrators", nargs="+", default=[DEFAULT_INTEGRATOR, "euler"],
+                        help="simulation.integrator values, one row each (default: "
+                             f"{DEFAULT_INTEGRATOR} euler)")
     parser.add_argument("--repeats", type=int, default=3, help="runs per row (default 3)")
+    parser.add_argument("--converged-steps", type=int, default=16,
+                        help="rk4 steps per control period of the converged run (default 16)")
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/sim.json"))
     parser.add_argument("--markdown", type=Path, help="default: the JSON path with .md")
     args = parser.parse_args(argv)
-    results = []
+    results, planning = [], {}
     for name in args.scenarios:
-        base = scenario_mod.load(name).sim_dt
-        for dt in (None, base / 2):
-            label = f"{name} at sim dt {1e3 * (dt or base):g} ms"
+        sc = scenario_mod.load(name)
+        tic = time.perf_counter()
+        ref = plan(sc.team, sc.trajectory, sc.sample_times())
+        planning[sc.name] = time.perf_counter() - tic
+        print(f"bench_sim: {name}: planning {planning[sc.name]:.2f} s; converged run ...",
+              file=sys.stderr, flush=True)
+        fine = scenario_mod.load(name, {"simulation.integrator": "rk4",
+                                        "simulation.rk_steps": args.converged_steps})
+        converged = object_positions(simulator_for(fine).run(ref))
+        for integrator in args.integrators:
+            label = f"{name} with {integrator}"
             print(f"bench_sim: {label} ...", file=sys.stderr, flush=True)
-            results.append(bench(name, dt, args.repeats))
+            results.append(bench(name, {"simulation.integrator": integrator}, ref,
+                                 args.repeats, converged))
             r = results[-1]
-            print(f"bench_sim: {label}: {r['wall_per_sim_s']:.3f} s per simulated s, "
-                  f"error {1e3 * r['max_position_error_m']:.3g} mm", file=sys.stderr)
-    report = {"machine": machine(), "versions": versions(), "results": results}
+            print(f"bench_sim: {label}: {r['wall_s']:.3f} s, floor {r['floor_s']:.3f} s "
+                  f"({r['wall_over_floor']:.2f}x), error vs converged "
+                  f"{1e3 * r['error_vs_converged_m']:.2g} mm", file=sys.stderr)
+    report = {"machine": machine(), "versions": versions(), "planning_s": planning,
+              "converged_steps": args.converged_steps, "results": results}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     write_bytes(args.json, (json.dumps(report, indent=2) + "\n").encode())
     md = args.markdown or args.json.with_suffix(".md")

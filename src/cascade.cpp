@@ -484,53 +484,9 @@ class Cascade {
   bool bound_ = false;
 };
 
-// The closed chain's sub-step loop of Simulator.run for one control period:
-// n times constraintDynamics, v += a dt, q = integrate(q, v dt); returns the
-// mean of lambda_c over the sub-steps.
-void substeps(nb::handle model_h, nb::handle data_h, nb::handle constraints_h,
-              nb::handle constraint_datas_h, nb::handle settings_h, InVec q_in, InVec v_in,
-              InVec tau_in, double dt, int n, OutVec q_out, OutVec v_out, OutVec lambda_mean) {
-  const Model &model = extract_ref<Model>(model_h, "model");
-  Data &data = extract_ref<Data>(data_h, "data");
-  const auto &cmodels = extract_ref<pinocchio::RigidConstraintModelVector>(constraints_h,
-                                                                           "constraints");
-  auto &cdatas = extract_ref<pinocchio::RigidConstraintDataVector>(constraint_datas_h,
-                                                                   "constraint_datas");
-  auto &settings = extract_ref<pinocchio::ProximalSettingsTpl<double>>(settings_h, "settings");
-  if (n < 1) throw std::invalid_argument("n: at least one sub-step");
-  const size_t nq = model.nq, nv = model.nv;
-  if (q_in.shape(0) != nq || q_out.shape(0) != nq)
-    throw std::invalid_argument("q: expected " + std::to_string(nq) + " values");
-  if (v_in.shape(0) != nv || v_out.shape(0) != nv || tau_in.shape(0) != nv)
-    throw std::invalid_argument("v, tau: expected " + std::to_string(nv) + " values");
-  if (cdatas.size() != cmodels.size())
-    throw std::invalid_argument("constraint_datas: one per constraint model expected");
-  VectorXd q = Eigen::Map<const VectorXd>(q_in.data(), nq);
-  VectorXd v = Eigen::Map<const VectorXd>(v_in.data(), nv);
-  const VectorXd tau = Eigen::Map<const VectorXd>(tau_in.data(), nv);
-  VectorXd q_next(nq), v_dt(nv);
-  VectorXd lambda_sum;
-  for (int k = 0; k < n; ++k) {
-    const VectorXd &a =
-        pinocchio::constraintDynamics(model, data, q, v, tau, cmodels, cdatas, settings);
-    if (k == 0)
-      lambda_sum = data.lambda_c;
-    else
-      lambda_sum += data.lambda_c;
-    v += a * dt;
-    v_dt = v * dt;
-    pinocchio::integrate(model, q, v_dt, q_next);
-    q.swap(q_next);
-  }
-  if (lambda_mean.shape(0) != static_cast<size_t>(lambda_sum.size()))
-    throw std::invalid_argument("lambda_mean: expected " + std::to_string(lambda_sum.size()) +
-                                " values");
-  Eigen::Map<VectorXd>(q_out.data(), nq) = q;
-  Eigen::Map<VectorXd>(v_out.data(), nv) = v;
-  Eigen::Map<VectorXd>(lambda_mean.data(), lambda_sum.size()) = lambda_sum / double(n);
-}
-
 }  // namespace
+
+void register_closed_chain(nb::module_ &mod);  // src/closed_chain.cpp
 
 NB_MODULE(_cascade, mod) {
   mod.doc() =
@@ -573,9 +529,5 @@ NB_MODULE(_cascade, mod) {
       .def("floor", &Cascade::floor, nb::arg("q"), nb::arg("v"), nb::arg("a"),
            "Benchmark floor: rnea + computeFrameJacobian per arm, in a C++ loop.");
 
-  mod.def("substeps", &substeps, nb::arg("model"), nb::arg("data"), nb::arg("constraints"),
-          nb::arg("constraint_datas"), nb::arg("settings"), nb::arg("q"), nb::arg("v"),
-          nb::arg("tau"), nb::arg("dt"), nb::arg("n"), nb::arg("q_out").noconvert(),
-          nb::arg("v_out").noconvert(), nb::arg("lambda_mean").noconvert(),
-          "The closed chain's sub-steps for one control period (see Simulator.run).");
+  register_closed_chain(mod);
 }

@@ -111,8 +111,9 @@ def test_friction_is_the_stated_torque_applied_at_every_substep():
     v = np.array([0.3, -0.02, 0.0])
     np.testing.assert_allclose(friction.torque(v), -2.0 * v - 3.0 * np.tanh(v / 0.05))
     ref = reference_for(sc)
-    with_f = ClosedChain(sc.team, friction=friction)
-    without = ClosedChain(sc.team)
+    # The "euler" integrator's sub-step (the Runge-Kutta stages: test_closed_chain.py).
+    with_f = ClosedChain(sc.team, friction=friction, integrator="euler")
+    without = ClosedChain(sc.team, integrator="euler")
     without.compiled = False  # the same (Python) sub-step loop on both: bit for bit
     for chain in (with_f, without):
         chain.reset_on_reference(ref, 40)

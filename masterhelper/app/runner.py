@@ -67,13 +67,15 @@ def controller_for(scenario: Scenario, allocator: str | None = None):
 
 def chain_for(scenario: Scenario) -> ClosedChain:
     """The closed chain of the scenario's nominal team (the controller's model)."""
-    return ClosedChain(scenario.team, baumgarte=scenario.baumgarte)
+    return ClosedChain(scenario.team, baumgarte=scenario.baumgarte,
+                       integrator=scenario.integrator, steps=scenario.rk_steps)
 
 
 def plant_for(scenario: Scenario):
     """The scenario's plant: its engine, simulating the team as ``[plant]`` says."""
     return make_plant(scenario.team, scenario.plant, sim_dt=scenario.sim_dt,
-                      baumgarte=scenario.baumgarte)
+                      baumgarte=scenario.baumgarte, integrator=scenario.integrator,
+                      rk_steps=scenario.rk_steps)
 
 
 def simulator_for(scenario: Scenario, allocator: str | None = None) -> Simulator:

@@ -42,6 +42,7 @@ from ..model.payload import SHAPE_TYPES, Payload, check_shape
 from ..model.team import Team, check_placement
 from ..motion.trajectories import TRAJECTORIES, Trajectory
 from ..sim.closed_chain import baumgarte_for
+from ..sim.integrators import DEFAULT_INTEGRATOR, INTEGRATORS
 from ..sim.plants import PLANTS, PlantParams
 from .bundled import bundled_scenarios, scenarios_dir
 from .schema import SCHEMA, Key
@@ -65,7 +66,9 @@ class Scenario:
         control_dt: Control period [s].
         sim_dt: Simulation step [s].
         duration: Simulated time [s].
-        baumgarte: Constraint stabilisation gains.
+        baumgarte: Constraint stabilisation gains ("euler" integrator).
+        integrator: ``simulation.integrator``, the closed chain's integrator.
+        rk_steps: ``simulation.rk_steps``, Runge–Kutta steps per control period.
         max_residual: Tool-grasp gap that stops a run [m].
         output_dir: Output folder, or None for runs/<name>.
         plots, replay: What `run` writes.
@@ -101,6 +104,8 @@ class Scenario:
     robust_options: dict = field(default_factory=dict)
     order_auto: bool = False
     squeeze_N: list[float] | None = None
+    integrator: str = DEFAULT_INTEGRATOR
+    rk_steps: int = 1
     raw: dict = field(repr=False, default_factory=dict)
 
     def allocator_options(self, allocator: str) -> dict:
@@ -366,6 +371,9 @@ class _Builder:
             baumgarte = baumgarte_for(sim_dt)
         elif len(baumgarte) != 2 or min(baumgarte) < 0:
             self.fail("simulation.baumgarte", f"expected [Kp, Kd] >= 0, got {baumgarte!r}")
+        if sim["integrator"] not in INTEGRATORS:
+            self.fail("simulation.integrator", f"unknown integrator {sim['integrator']!r}; "
+                      f"expected one of {', '.join(INTEGRATORS)}")
         name = top["name"] if top["name"] is not None else self.path.stem
         if not name.strip() or name in (".", "..") or "/" in name or os.sep in name:
             self.fail("name", f"{name!r} cannot name the default output folder runs/<name>; "
@@ -379,7 +387,7 @@ class _Builder:
             max_residual=sim["max_residual"], output_dir=out["dir"], plots=out["plots"],
             replay=out["replay"], options=options, plant=plant, robust=robust,
             robust_options=robust_options, order_auto=order_auto, squeeze_N=squeeze,
-            raw=self.raw)
+            integrator=sim["integrator"], rk_steps=sim["rk_steps"], raw=self.raw)
 
     def squeeze(self, value, team: Team) -> list[float] | None:
         """``control.squeeze_N``, one tension per member of the team's virtual linkage."""

@@ -13,6 +13,7 @@ from ..control.allocator import allocator_names
 from ..control.robust import ADAPTIVE_DEFAULTS, SLIDING_DEFAULTS
 from ..motion.trajectories import TRAJECTORIES
 from ..sim.closed_chain import DEFAULT_SIM_DT
+from ..sim.integrators import DEFAULT_INTEGRATOR, INTEGRATORS
 
 
 # ----------------------------------------------------------------- schema
@@ -127,14 +128,21 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "drives the update [1/s]", nonnegative=True),
     },
     "simulation": {
-        "dt": Key("float", DEFAULT_SIM_DT, "simulation step [s]; divides the control period",
+        "dt": Key("float", DEFAULT_SIM_DT, "simulation step [s] of the \"euler\" integrator and "
+                  "of MuJoCo; divides the control period",
                   positive=True),
         "duration": Key("float", None, "simulated time [s]; the trajectory's duration if absent",
                         positive=True),
         "baumgarte": Key("floats", None, "constraint stabilisation [Kp 1/s^2, Kd 1/s]; "
-                         "critically damped at 1/(50 dt) if absent"),
+                         "critically damped at 1/(50 dt) if absent (\"euler\" integrator)"),
         "max_residual": Key("float", 1e-2, "tool-grasp gap that stops the run [m]",
                             positive=True),
+        "integrator": Key("str", DEFAULT_INTEGRATOR, "the pinocchio engine's integrator: "
+                          + ", ".join(f'"{n}"' for n in INTEGRATORS) + " (projected Runge-Kutta "
+                          "of that order, simulation.rk_steps steps per control period; \"euler\": "
+                          "semi-implicit Euler with Baumgarte at simulation.dt, which is "
+                          "otherwise MuJoCo's step only)"),
+        "rk_steps": Key("int", 1, "Runge-Kutta steps per control period", positive=True),
     },
     "plant": {
         "engine": Key("str", "pinocchio", "\"pinocchio\" (the rigid closed chain) or "

@@ -2,9 +2,11 @@
 
 Each arm's model is appended (names prefixed ``<arm>/``) to one model, the
 object hangs on a free-flyer joint (a planar joint for planar teams), and each
-tool is welded to its grasp frame by a CONTACT_6D constraint with Baumgarte
-stabilisation. Forward dynamics is ``pin.constraintDynamics``, integrated by
-semi-implicit Euler.
+tool is welded to its grasp frame by a CONTACT_6D constraint. Forward dynamics
+is ``pin.constraintDynamics``, integrated by a projected explicit Runge–Kutta
+method (:mod:`~masterhelper.sim.integrators`; default "rk3", one step per
+control period) or, as ``integrator="euler"``, by the first plant's
+semi-implicit Euler with Baumgarte stabilisation at the simulation step.
 
 Sign of the constraint forces: Pinocchio's dynamics read
 ``M q̈ + h = tau + J_c^T lambda`` with ``J_c`` the tool's Jacobian minus the
@@ -17,9 +19,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..errors import InvalidValue
 from ..model.arm import prefixed
 from ..model.team import Team
 from ..motion.planning import Reference
+from ..native import _cascade
+from .integrators import (DEFAULT_INTEGRATOR, INTEGRATORS, PROJECTION_ITERATIONS, TABLEAUS,
+                          residual_rows, rk_substeps)
 from .plant import Advance, JointFriction, Plant
 
 
@@ -47,13 +53,32 @@ class ClosedChain(Plant):
             > 0: their out-of-plane constraint rows are identically zero).
         accuracy: Solver accuracy.
         max_iter: Solver iterations.
-        friction: Joint friction on every arm joint, applied at every sub-step.
+        friction: Joint friction on every arm joint, applied at every sub-step
+            (every Runge–Kutta stage).
+        integrator: One of :data:`~masterhelper.sim.integrators.INTEGRATORS`: a
+            projected Runge–Kutta method ("rk3", "rk2", "rk4"; the constraints then
+            carry no Baumgarte term and ``baumgarte`` is unused), or "euler".
+        steps: Runge–Kutta steps per :meth:`advance` call (per control period); the
+            "euler" integrator steps at :meth:`advance`'s ``dt`` instead.
     """
 
     def __init__(self, team: Team, baumgarte: tuple[float, float] = DEFAULT_BAUMGARTE,
                  mu: float = 1e-9, accuracy: float = 1e-12, max_iter: int = 10, *,
-                 friction: JointFriction | None = None):
+                 friction: JointFriction | None = None, integrator: str = DEFAULT_INTEGRATOR,
+                 steps: int = 1):
+        if integrator not in INTEGRATORS:
+            raise InvalidValue("simulation.integrator", integrator,
+                               f"expected one of {', '.join(INTEGRATORS)}")
+        if int(steps) != steps or steps < 1:
+            raise InvalidValue("simulation.rk_steps", steps, "expected a whole number >= 1")
         self.team = team
+        #: The integrator's name, and its tableau (None for "euler").
+        self.integrator = integrator
+        self.tableau = TABLEAUS.get(integrator)
+        #: Runge–Kutta steps per control period.
+        self.steps = int(steps)
+        if self.tableau is not None:
+            baumgarte = (0.0, 0.0)  # the projection removes the drift
         #: Whether :meth:`advance` runs its sub-steps compiled (see there).
         self.compiled = True
         #: Joint friction of every arm (none if None), which no controller knows.
@@ -93,6 +118,14 @@ class ClosedChain(Plant):
         #: Indices of the arms' joint velocities in the full vector.
         self.arm_velocities = np.concatenate([np.arange(s.start, s.stop)
                                               for s in self.v_slices])
+        #: Rows of the stacked 6-D closure residual that can be violated (task rows).
+        self.closure_rows = residual_rows(team.rows, team.m)
+        # The compiled loop's flat inputs, built once.
+        if self.tableau is not None:
+            self._rk_matrix = np.ascontiguousarray(self.tableau.matrix())
+            self._rk_weights = np.ascontiguousarray(self.tableau.b, float)
+        self._closure_rows = np.ascontiguousarray(self.closure_rows, np.int64)
+        self._arm_velocities = np.ascontiguousarray(self.arm_velocities, np.int64)
         #: The full state (arms in cascade order, then the object).
         self.q, self.v = pin.neutral(model), np.zeros(model.nv)
 
@@ -176,11 +209,26 @@ class ClosedChain(Plant):
                 [self.v[s].copy() for s in self.v_slices])
 
     def advance(self, torques, duration: float, dt: float) -> Advance:
-        """See :meth:`Plant.advance`. Without friction the sub-steps run in one compiled
-        call (:meth:`compiled_substeps`); with friction (a torque that changes every
+        """See :meth:`Plant.advance`. A Runge–Kutta integrator takes :attr:`steps`
+        projected steps over ``duration`` (``dt`` unused) in one compiled call
+        (:meth:`compiled_rk_substeps`), or with ``self.compiled = False`` in
+        :func:`~masterhelper.sim.integrators.rk_substeps`, its specification. The
+        "euler" integrator steps at ``dt``: without friction in one compiled call
+        (:meth:`compiled_substeps`); with friction (a torque that changes every
         sub-step) and with ``self.compiled = False``, in the Python loop below, the
         specification the compiled one is tested against."""
         tau = self.full_torque(torques)
+        if self.tableau is not None:
+            h = duration / self.steps
+            if self.compiled:
+                self.q, self.v, lam = self.compiled_rk_substeps(self.q, self.v, tau, h,
+                                                                self.steps)
+            else:
+                self.q, self.v, lam = rk_substeps(self, self.q, self.v, tau, h, self.steps,
+                                                  self.tableau, self.friction)
+            wrenches = -lam.reshape(self.team.m, 6)[:, self.team.rows]
+            res_p, res_r = self.constraint_residuals()
+            return Advance([t.copy() for t in torques], wrenches, res_p, res_r)
         steps = int(round(duration / dt))
         if self.compiled and self.friction is None:
             self.q, self.v, lam = self.compiled_substeps(self.q, self.v, tau, dt, steps)
@@ -225,12 +273,42 @@ class ClosedChain(Plant):
             ``data.lambda_c``, shape (6 m,): per arm the wrench the object applies on
             the arm at its tool, in T_i.
         """
-        from ..native import _cascade
-
         q_out, v_out = np.empty(self.model.nq), np.empty(self.model.nv)
         lam = np.empty(6 * len(self.constraints))
         _cascade.substeps(self.model, self.data, self.constraints, self.constraint_datas,
                           self.settings, np.ascontiguousarray(q, float),
                           np.ascontiguousarray(v, float), np.ascontiguousarray(tau, float),
                           float(dt), int(n), q_out, v_out, lam)
+        return q_out, v_out, lam
+
+    def compiled_rk_substeps(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float,
+                             n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """n projected Runge–Kutta steps of this chain's tableau in one compiled call:
+        the numbers of :func:`~masterhelper.sim.integrators.rk_substeps` (with this
+        chain's friction), on this chain's own model, data, constraints and settings
+        (left as that function leaves them).
+
+        Args:
+            q: Full configuration, shape (nq,).
+            v: Full velocity, shape (nv,).
+            tau: Full generalized force, held, shape (nv,) [N m].
+            h: Step [s].
+            n: Number of steps.
+
+        Returns:
+            ``(q, v, lambda_mean)`` as :func:`~masterhelper.sim.integrators.rk_substeps`.
+        """
+        if self.tableau is None:
+            raise InvalidValue("simulation.integrator", self.integrator,
+                               "not a Runge-Kutta method")
+        f = self.friction if self.friction is not None else JointFriction()
+        q_out, v_out = np.empty(self.model.nq), np.empty(self.model.nv)
+        lam = np.empty(6 * len(self.constraints))
+        _cascade.rk_substeps(self.model, self.data, self.constraints, self.constraint_datas,
+                             self.settings, np.ascontiguousarray(q, float),
+                             np.ascontiguousarray(v, float), np.ascontiguousarray(tau, float),
+                             float(h), int(n), self._rk_matrix, self._rk_weights,
+                             self._closure_rows, self._arm_velocities, f.viscous, f.coulomb,
+                             f.velocity_scale, PROJECTION_ITERATIONS,
+                             q_out, v_out, lam)
         return q_out, v_out, lam

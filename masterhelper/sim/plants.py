@@ -18,6 +18,7 @@ import numpy as np
 from ..model.payload import Payload
 from ..model.team import Team
 from .closed_chain import ClosedChain
+from .integrators import DEFAULT_INTEGRATOR
 from .plant import JointFriction, Plant
 from .sensor import Sensor
 
@@ -90,11 +91,13 @@ def true_team(team: Team, params: PlantParams) -> Team:
     return Team(arms, payload, team.grasps)
 
 
-def _pinocchio(team: Team, params: PlantParams, *, sim_dt: float, baumgarte) -> Plant:
-    return ClosedChain(true_team(team, params), baumgarte=baumgarte, friction=params.friction)
+def _pinocchio(team: Team, params: PlantParams, *, sim_dt: float, baumgarte,
+               integrator: str = DEFAULT_INTEGRATOR, rk_steps: int = 1) -> Plant:
+    return ClosedChain(true_team(team, params), baumgarte=baumgarte, friction=params.friction,
+                       integrator=integrator, steps=rk_steps)
 
 
-def _mujoco(team: Team, params: PlantParams, *, sim_dt: float, baumgarte) -> Plant:
+def _mujoco(team: Team, params: PlantParams, *, sim_dt: float, baumgarte, **_chain) -> Plant:
     from .mujoco_plant import MujocoPlant
 
     f = params.friction
@@ -105,14 +108,17 @@ def _mujoco(team: Team, params: PlantParams, *, sim_dt: float, baumgarte) -> Pla
                        coulomb_velocity=f.velocity_scale, **params.mujoco)
 
 
-#: Plant engines by ``plant.engine`` name: ``build(team, params, sim_dt=, baumgarte=)``.
+#: Plant engines by ``plant.engine`` name: ``build(team, params, sim_dt=, baumgarte=,
+#: integrator=, rk_steps=)`` (the last two: the closed chain's ``simulation.integrator``).
 PLANTS: dict[str, Callable[..., Plant]] = {"pinocchio": _pinocchio, "mujoco": _mujoco}
 
 
 def make_plant(team: Team, params: PlantParams, *, sim_dt: float,
-               baumgarte: tuple[float, float]) -> Plant:
+               baumgarte: tuple[float, float], integrator: str = DEFAULT_INTEGRATOR,
+               rk_steps: int = 1) -> Plant:
     """The plant ``params.engine`` simulating the nominal ``team`` perturbed by ``params``."""
-    return PLANTS[params.engine](team, params, sim_dt=sim_dt, baumgarte=baumgarte)
+    return PLANTS[params.engine](team, params, sim_dt=sim_dt, baumgarte=baumgarte,
+                                 integrator=integrator, rk_steps=rk_steps)
 
 
 def make_sensor(team: Team, params: PlantParams) -> Sensor:
