@@ -2,8 +2,9 @@
 
 For each scenario (default: the paper's and the UR5 pair), plans the reference
 once (``motion.planning.plan``, timed on its own), then, for each integrator
-(default: the plant's default and the first plant's "euler" at the scenario's
-``simulation.dt``), runs the simulation ``--repeats`` times and reports:
+(``plant.pinocchio.integrator``; default: the plant's default and the first
+plant's "euler" at the scenario's ``simulation.dt``), runs the simulation
+``--repeats`` times and reports:
 
 * the median wall time, and the controller's share of it;
 * the physics floor: the run's ``pin.constraintDynamics`` calls (plant sub-steps
@@ -45,14 +46,16 @@ from masterhelper.app.outputs import summarize, write_bytes  # noqa: E402
 from masterhelper.app.runner import simulator_for  # noqa: E402
 from masterhelper.motion.planning import plan  # noqa: E402
 from masterhelper.sim.integrators import DEFAULT_INTEGRATOR, TABLEAUS  # noqa: E402
+from masterhelper.sim.rigid_plant import RigidChain  # noqa: E402
 
 
 def constraint_dynamics_calls(sc, periods: int) -> int:
     """``pin.constraintDynamics`` calls of a run of ``periods`` control periods."""
-    tableau = TABLEAUS.get(sc.integrator)
+    options = RigidChain.check(sc.plant.options)
+    tableau = TABLEAUS.get(options["integrator"])
     if tableau is None:  # "euler": one call per sub-step of simulation.dt
         return periods * int(round(sc.control_dt / sc.sim_dt))
-    return periods * sc.rk_steps * tableau.stages
+    return periods * options["rk_steps"] * tableau.stages
 
 
 def one_call_seconds(plant, log, ref, batch: int = 2000, batches: int = 7) -> float:
@@ -96,8 +99,8 @@ def bench(name: str, overrides: dict, ref, repeats: int, converged: np.ndarray) 
                   control_dt=sc.control_dt, sim_dt=sc.sim_dt, wall_time_s=wall)
     error = float(np.linalg.norm(object_positions(log) - converged, axis=1).max())
     return {
-        "scenario": sc.name, "arms": sc.team.m, "integrator": sc.integrator,
-        "rk_steps": sc.rk_steps if sc.integrator in TABLEAUS else None,
+        "scenario": sc.name, "arms": sc.team.m, "integrator": sim.plant.integrator,
+        "rk_steps": sim.plant.steps if sim.plant.tableau is not None else None,
         "control_dt_s": sc.control_dt, "sim_dt_s": sc.sim_dt, "simulated_s": simulated,
         "wall_s": wall, "wall_per_sim_s": wall / simulated,
         "faster_than_real_time": simulated / wall,
@@ -140,7 +143,7 @@ def main(argv=None) -> int:
                         help="bundled scenario names or files (default: paper_planar "
                              "ur5_pair_box)")
     parser.add_argument("--integrators", nargs="+", default=[DEFAULT_INTEGRATOR, "euler"],
-                        help="simulation.integrator values, one row each (default: "
+                        help="plant.pinocchio.integrator values, one row each (default: "
                              f"{DEFAULT_INTEGRATOR} euler)")
     parser.add_argument("--repeats", type=int, default=3, help="runs per row (default 3)")
     parser.add_argument("--converged-steps", type=int, default=16,
@@ -156,13 +159,13 @@ def main(argv=None) -> int:
         planning[sc.name] = time.perf_counter() - tic
         print(f"bench_sim: {name}: planning {planning[sc.name]:.2f} s; converged run ...",
               file=sys.stderr, flush=True)
-        fine = scenario_mod.load(name, {"simulation.integrator": "rk4",
-                                        "simulation.rk_steps": args.converged_steps})
+        fine = scenario_mod.load(name, {"plant.pinocchio.integrator": "rk4",
+                                        "plant.pinocchio.rk_steps": args.converged_steps})
         converged = object_positions(simulator_for(fine).run(ref))
         for integrator in args.integrators:
             label = f"{name} with {integrator}"
             print(f"bench_sim: {label} ...", file=sys.stderr, flush=True)
-            results.append(bench(name, {"simulation.integrator": integrator}, ref,
+            results.append(bench(name, {"plant.pinocchio.integrator": integrator}, ref,
                                  args.repeats, converged))
             r = results[-1]
             print(f"bench_sim: {label}: {r['wall_s']:.3f} s, floor {r['floor_s']:.3f} s "

@@ -129,12 +129,12 @@ def test_projection_lands_on_the_manifold_and_keeps_admissible_motion(cases):
 
 def test_unknown_integrator_is_a_named_error(cases):
     sc, _ = cases["paper_planar"]
-    with pytest.raises(InvalidValue, match="simulation.integrator"):
+    with pytest.raises(InvalidValue, match="plant.pinocchio.integrator"):
         ClosedChain(sc.team, integrator="rk5")
-    with pytest.raises(InvalidValue, match="simulation.rk_steps"):
+    with pytest.raises(InvalidValue, match="plant.pinocchio.rk_steps"):
         ClosedChain(sc.team, steps=0)
-    with pytest.raises(Exception, match="simulation.integrator"):
-        _load("paper_planar", **{"simulation.integrator": "leapfrog"})
+    with pytest.raises(Exception, match="plant.pinocchio.integrator"):
+        _load("paper_planar", **{"plant.pinocchio.integrator": "leapfrog"})
 
 
 def _object_positions(sc, ref, integrator: str, steps: int = 1, sim_dt: float | None = None):

@@ -67,10 +67,10 @@ class ClosedChain(Plant):
                  friction: JointFriction | None = None, integrator: str = DEFAULT_INTEGRATOR,
                  steps: int = 1):
         if integrator not in INTEGRATORS:
-            raise InvalidValue("simulation.integrator", integrator,
+            raise InvalidValue("plant.pinocchio.integrator", integrator,
                                f"expected one of {', '.join(INTEGRATORS)}")
         if int(steps) != steps or steps < 1:
-            raise InvalidValue("simulation.rk_steps", steps, "expected a whole number >= 1")
+            raise InvalidValue("plant.pinocchio.rk_steps", steps, "expected a whole number >= 1")
         self.team = team
         #: The integrator's name, and its tableau (None for "euler").
         self.integrator = integrator
@@ -299,7 +299,7 @@ class ClosedChain(Plant):
             ``(q, v, lambda_mean)`` as :func:`~masterhelper.sim.integrators.rk_substeps`.
         """
         if self.tableau is None:
-            raise InvalidValue("simulation.integrator", self.integrator,
+            raise InvalidValue("plant.pinocchio.integrator", self.integrator,
                                "not a Runge-Kutta method")
         f = self.friction if self.friction is not None else JointFriction()
         q_out, v_out = np.empty(self.model.nq), np.empty(self.model.nv)

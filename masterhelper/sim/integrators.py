@@ -35,7 +35,7 @@ class Tableau:
     """An explicit Runge–Kutta method (Butcher tableau, strictly lower ``A``).
 
     Attributes:
-        name: The ``simulation.integrator`` name.
+        name: The ``plant.pinocchio.integrator`` name.
         order: Order of accuracy.
         A: Stage coefficients, row i has i entries.
         b: Weights, one per stage (also the weights of the mean constraint wrench).
@@ -59,7 +59,7 @@ class Tableau:
         return out
 
 
-#: Runge–Kutta methods by ``simulation.integrator`` name. Ralston's second- and
+#: Runge–Kutta methods by ``plant.pinocchio.integrator`` name. Ralston's second- and
 #: third-order methods have the smallest error bounds of their families.
 TABLEAUS: dict[str, Tableau] = {t.name: t for t in (
     Tableau("rk2", 2, ((), (2 / 3,)), (1 / 4, 3 / 4)),
@@ -69,7 +69,7 @@ TABLEAUS: dict[str, Tableau] = {t.name: t for t in (
 )}
 #: The Baumgarte-stabilised semi-implicit Euler of the first plant (one call per step).
 EULER = "euler"
-#: Every ``simulation.integrator`` value; the first is the default.
+#: Every ``plant.pinocchio.integrator`` value; the first is the default.
 INTEGRATORS = ("rk3", "rk2", "rk4", EULER)
 DEFAULT_INTEGRATOR = INTEGRATORS[0]
 #: Gauss–Newton iterations of the position projection, a fixed number (a tolerance
