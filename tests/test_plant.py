@@ -204,7 +204,9 @@ def test_summary_reports_plant_robust_and_estimate(tmp_path):
     result = run(sc, tmp_path / "r", replay=False)
     s = result.summary
     assert s["plant"]["payload_mass_scale"] == 1.2 and s["plant"]["engine"] == "pinocchio"
-    assert set(PlantParams().as_dict()) == set(s["plant"])
+    # Every [plant] value, and what the engine reports of itself (its integrator).
+    assert set(PlantParams().as_dict()) | {"pinocchio"} == set(s["plant"])
+    assert s["plant"]["pinocchio"] == {"integrator": "rk3", "rk_steps": 1}
     assert s["robust"]["variant"] == "adaptive" and "gain" in s["robust"]
     assert s["payload_estimate"]["true_mass_kg"] == pytest.approx(36.0)
     assert (tmp_path / "r" / "payload_estimate.png").stat().st_size > 1000
