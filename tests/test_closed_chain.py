@@ -114,13 +114,18 @@ def test_projection_lands_on_the_manifold_and_keeps_admissible_motion(cases):
     r0, J0 = closure(chain, q_off)
     assert np.abs(r0).max() > 1e-5 and np.abs(J0 @ v_off).max() > 1e-2
     qp, vp = project(chain, q_off, v_off)
-    r, J = closure(chain, qp)
-    assert np.abs(r).max() < 1e-13
+    r1, J = closure(chain, qp)
+    assert np.abs(r1).max() < 10 * np.abs(r0).max() ** 2  # Gauss-Newton: quadratic
     assert np.abs(J @ vp).max() < 1e-12
-    # Kinetic-energy metric: the removed velocity is M-orthogonal to every admissible one.
+    # Kinetic-energy metric: the removed velocity is M-orthogonal to every admissible
+    # one (M at the unprojected state, J at the projected one, as the projection takes them).
     M = pin.crba(chain.model, chain.data, q_off)
     admissible = np.linalg.svd(J)[2][J.shape[0]:].T  # basis of ker J, (nv, nv - nc)
     np.testing.assert_allclose(admissible.T @ M @ (v_off - vp), 0.0, atol=1e-9)
+    qp, vp = project(chain, qp, vp)
+    r, J = closure(chain, qp)
+    assert np.abs(r).max() < 1e-13
+    assert np.abs(J @ vp).max() < 1e-12
     # On the manifold already, the projection changes nothing.
     q2, v2 = project(chain, q, v)
     assert np.abs(pin.difference(chain.model, q, q2)).max() < 1e-13

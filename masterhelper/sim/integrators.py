@@ -72,10 +72,11 @@ EULER = "euler"
 #: Every ``plant.pinocchio.integrator`` value; the first is the default.
 INTEGRATORS = ("rk3", "rk2", "rk4", EULER)
 DEFAULT_INTEGRATOR = INTEGRATORS[0]
-#: Gauss–Newton iterations of the position projection, a fixed number (a tolerance
-#: test would make the step a discontinuous function of the state): a step's drift
-#: of ~1e-9 goes to round-off in one, a gap of 1e-4 m in two.
-PROJECTION_ITERATIONS = 2
+#: Gauss–Newton iterations of the position projection per step, a fixed number (a
+#: tolerance test would make the step a discontinuous function of the state). It
+#: converges quadratically: one takes a step's drift (~1e-9 at 1 ms) to round-off,
+#: and a larger gap left over shrinks again at the next step.
+PROJECTION_ITERATIONS = 1
 
 
 def residual_rows(rows: np.ndarray, constraints: int) -> np.ndarray:
