@@ -282,22 +282,25 @@ def run_loop(plant, s, ref, ctrl):
 
 def test_paper_case_tracks_like_pinocchio_and_worse_as_welds_soften(scenarios):
     """0.5 s of the paper case (master saturating). Measured: Pinocchio chain
-    0.0128 mm; MuJoCo nearly rigid 0.0126 mm; solref 0.002 s 0.2 mm (approx.);
-    MuJoCo's default welds 2.5 mm."""
+    (rk3, converged) 0.02005 mm; MuJoCo nearly rigid with RK4 0.02005 mm (with
+    implicitfast, first order like the chain's "euler": 0.0126 mm, and the chain's
+    "euler" at the same 0.1 ms 0.0128 mm); solref 0.002 s 0.2 mm (approx.); MuJoCo's
+    default welds 2.5 mm."""
     s = scenarios("paper_planar", {"simulation.duration": 0.5})
     ref = runner.reference_for(s)
     pin_log = runner.simulator_for(s).run(ref)
     assert pin_log.complete
     pin_err = float(pin_log.position_error.max())
     errors = {}
-    for label, kwargs in [("rigid", RIGID), ("stiff", {"solref": (0.002, 1.0)}),
-                          ("default", {})]:
+    for label, kwargs in [("rigid", {**RIGID, "integrator": "RK4"}),
+                          ("stiff", {"solref": (0.002, 1.0)}), ("default", {})]:
         plant = MujocoPlant(s.team, dt=s.sim_dt, **kwargs)
         err, gap, over, mismatch = run_loop(plant, s, ref, runner.controller_for(s))
         errors[label] = err
         assert over <= 1e-9 and mismatch <= 1e-9
-    # Nearly rigid welds track like the rigid chain: within 10 % (measured 1.3 %).
-    assert abs(errors["rigid"] - pin_err) <= 0.1 * pin_err
+    # Nearly rigid welds, integrated to the same order, track like the rigid chain:
+    # within 1 % (measured 0.013 %).
+    assert abs(errors["rigid"] - pin_err) <= 0.01 * pin_err
     assert errors["rigid"] < errors["stiff"] < errors["default"]
     assert errors["default"] > 50 * errors["rigid"]
 
