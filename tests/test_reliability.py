@@ -55,9 +55,11 @@ def test_sigint_writes_the_partial_log_and_an_incomplete_summary(tmp_path):
 
 def test_divergence_stops_with_one_line_and_keeps_the_log(tmp_path, capsys):
     out = tmp_path / "div"
-    # Baumgarte gains far beyond the integrator's stability at this step: the chain breaks.
+    # Baumgarte gains far beyond the "euler" integrator's stability at this step: the
+    # chain breaks.
     code = main(["run", "paper_planar", "--set", "simulation.dt=1e-3", "--set",
-                 "simulation.baumgarte=[1e7, 1e4]", "--out", str(out), "--no-replay",
+                 "simulation.baumgarte=[1e7, 1e4]", "--set", "plant.pinocchio.integrator=\"euler\"",
+                 "--out", str(out), "--no-replay",
                  "--no-plots", "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1

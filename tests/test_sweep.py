@@ -136,7 +136,8 @@ def client():
 def test_local_cluster_rows_equal_direct_runs(client, tmp_path):
     out = tmp_path / "sw"
     grids = ["payload.mass=4.0,9.0", "simulation.dt=1e-4,2e-4"]
-    plan = sw.plan_sweep("paper_planar", grids, sets=TINY,
+    sets = {**TINY, "plant.pinocchio.integrator": "euler"}  # the integrator that steps at dt
+    plan = sw.plan_sweep("paper_planar", grids, sets=sets,
                          allocators=["master-helper", "master-only"])
     result = sw.sweep("paper_planar", grids, plan=plan, client=client, out_dir=out)
     assert result.computed == 8 and result.reused == 0 and not result.interrupted
@@ -146,7 +147,7 @@ def test_local_cluster_rows_equal_direct_runs(client, tmp_path):
     for row, point in zip(rows, plan.points):
         assert row["complete"] == "true" and row["stop_reason"] == ""
         assert row["worker"] in workers
-        _same_as_direct(row, point.overrides(TINY), point.allocator)
+        _same_as_direct(row, point.overrides(sets), point.allocator)
     # Each row is its own point's: masses and steps give other numbers (the two
     # allocators agree wherever the master does not saturate).
     for allocator in ("master-helper", "master-only"):
@@ -163,11 +164,12 @@ def test_local_cluster_rows_equal_direct_runs(client, tmp_path):
 
 
 def test_failed_points_are_rows_with_their_reason(client, tmp_path):
-    # Baumgarte gains far beyond the integrator's stability at this step diverge; a huge
-    # sinusoid leaves the workspace (IK fails before the run).
+    # Baumgarte gains far beyond the "euler" integrator's stability at this step diverge;
+    # a huge sinusoid leaves the workspace (IK fails before the run).
     result = sw.sweep("paper_planar", ["simulation.baumgarte=[1e7, 1e4],[0.0, 0.0]",
                                        "trajectory.amplitude=[0.05, 0.0, 0.0],[5.0, 0.0, 0.0]"],
-                      sets={**TINY, "simulation.dt": 1e-3}, client=client,
+                      sets={**TINY, "simulation.dt": 1e-3,
+                            "plant.pinocchio.integrator": "euler"}, client=client,
                       out_dir=tmp_path / "sw")
     by_point = {(r["simulation.baumgarte"], r["trajectory.amplitude"]): r for r in result.rows}
     assert len(by_point) == 4

@@ -24,8 +24,14 @@ from ..model.arm import prefixed
 from ..model.team import Team
 from ..motion.planning import Reference
 from ..native import _cascade
-from .integrators import (DEFAULT_INTEGRATOR, INTEGRATORS, PROJECTION_ITERATIONS, TABLEAUS,
-                          residual_rows, rk_substeps)
+from .integrators import (
+    DEFAULT_INTEGRATOR,
+    INTEGRATORS,
+    PROJECTION_ITERATIONS,
+    TABLEAUS,
+    residual_rows,
+    rk_substeps,
+)
 from .plant import Advance, JointFriction, Plant
 
 
