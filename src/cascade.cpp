@@ -487,6 +487,7 @@ class Cascade {
 }  // namespace
 
 void register_closed_chain(nb::module_ &mod);  // src/closed_chain.cpp
+void register_ik(nb::module_ &m);  // src/ik.cpp
 
 NB_MODULE(_cascade, mod) {
   mod.doc() =
@@ -530,4 +531,5 @@ NB_MODULE(_cascade, mod) {
            "Benchmark floor: rnea + computeFrameJacobian per arm, in a C++ loop.");
 
   register_closed_chain(mod);
+  register_ik(mod);
 }

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from ..model.team import Team
-from ..motion.planning import Reference
+from ..motion.planning import Reference, plan_once
 from .assemble import reference_for
 from .capacity_eval import TOLERANCE, Evaluator
 from .capacity_search import Capacity, Search, capacity, subsample
@@ -144,6 +144,7 @@ def resolve_order(scenario: Scenario, ref: Reference | None = None
     if not getattr(scenario, "order_auto", False):
         return scenario, None
     if ref is None:
-        ref = reference_for(scenario)
+        with plan_once():
+            ref = reference_for(scenario)
     found = best_order(scenario, ref)
     return reordered(scenario, found.best.order), found
