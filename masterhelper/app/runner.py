@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..control.state import ReferenceSample, TeamState
+from ..model.limits import LimitCrossing, first_crossing, motion_limits
+from ..motion.planning import Reference
 from ..sim.closed_chain import ClosedChain
 from ..sim.log import Log
 from ..sim.plants import plant_engine
@@ -34,16 +36,35 @@ from .assemble import (
 )
 from .interrupt import Interrupt
 from .order import resolve_order
-from .outputs import check_writable, save_log, staged_dir, summarize, write_bytes, write_json
+from .outputs import (
+    check_fresh,
+    check_writable,
+    save_log,
+    staged_dir,
+    summarize,
+    write_bytes,
+    write_json,
+)
+from .provenance import provenance
 from .replay import RunView, write_run_replay
 from .replay_story import run_arrays
 from .scenario import Scenario
+from .verdict import Verdict, add_verdict
 
 __all__ = ["VERIFY_TOLERANCE", "RunResult", "chain_for", "controller_for", "model_summary",
-           "object_feedback_for", "plant_for", "reference_for", "robust_for", "run",
-           "sensing_summary", "sensors_for", "simulator_for", "verify"]
+           "object_feedback_for", "plant_for", "reference_crossings", "reference_for",
+           "robust_for", "run", "sensing_summary", "sensors_for", "simulator_for", "verify"]
 
 VERIFY_TOLERANCE = 1e-8
+
+
+def reference_crossings(scenario: Scenario, ref: Reference) -> list[LimitCrossing]:
+    """The planned reference's joint velocity and position limit crossings, arm by arm
+    (one per arm, joint and kind, at its worst instant)."""
+    out = []
+    for i, arm in enumerate(scenario.team.arms):
+        out += motion_limits(arm, ref.times, ref.q[i], ref.v[i])[1]
+    return out
 
 
 def verify(scenario: Scenario, allocator: str | None = None, states: int = 50,
@@ -125,16 +146,26 @@ class RunResult:
     summary: dict
     log: Log
     files: list[Path]
+    verdict: Verdict | None = None
+    reference_crossings: list[LimitCrossing] | None = None
 
 
 def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | None = None,
         *, progress: Callable[[int, int], None] | None = None, plots: bool | None = None,
-        replay: bool | None = None) -> RunResult:
+        replay: bool | None = None, overwrite: bool = True, command: str | None = None,
+        warn: Callable[[str], None] | None = None) -> RunResult:
     """Simulate the scenario and write its outputs into ``out_dir``.
 
     The folder appears whole when the run ends: summary.json, log.npz, the
     plots and replay.html. A run stopped by Ctrl-C, SIGTERM or divergence still
     writes the log up to that point and a summary with ``"complete": false``.
+
+    The planned reference is checked against the joint velocity and position
+    limits first (each crossing passed to ``warn``, and listed in the summary's
+    ``limits.reference``); with ``limits.on_violation = "stop"`` the run ends
+    at the first control instant the plant is beyond a limit. The summary
+    holds the verdict (``followed``, :mod:`masterhelper.app.verdict`) and the
+    provenance (:mod:`masterhelper.app.provenance`).
 
     Args:
         scenario: The scenario.
@@ -142,16 +173,27 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
         allocator: Override the scenario's allocator.
         progress: Progress callback ``(k, N)``.
         plots, replay: Override the scenario's output switches.
+        overwrite: Replace a folder that holds results (else :class:`OutputError`).
+        command: The command line to record; this process's if None.
+        warn: Called with each line of warning before the simulation starts.
     """
     allocator = allocator or scenario.allocator
     if out_dir is None:
         out_dir = scenario.output_dir or Path("runs") / scenario.name
     out_dir = Path(out_dir)
     check_writable(out_dir)  # fail before minutes of simulation
+    check_fresh(out_dir, overwrite)
     # control.order = "auto": the best master-helper order (else the scenario as it is)
     scenario, order_search = resolve_order(scenario)
     ref = reference_for(scenario)
+    planned = reference_crossings(scenario, ref)
+    if warn is not None:
+        for name, choice in ref.starts.items():
+            warn(choice.describe(name))
+        for c in planned:
+            warn(f"the planned reference crosses a joint limit: {c.describe()}")
     sim = simulator_for(scenario, allocator)
+    watch = _LimitWatch(scenario, ref, sim) if scenario.on_violation == "stop" else None
     start = time.perf_counter()
     settled: SettleResult | None = None
     with Interrupt() as stop:
@@ -160,10 +202,13 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
             settled = settle(sim, ref, scenario.settle, should_stop=lambda: stop.flag)
         go_on = settled is None or settled.log.complete
         log = sim.run(ref, progress=progress, reset=settled is None,
-                      should_stop=(lambda: stop.flag) if go_on else (lambda: True))
+                      should_stop=(lambda: stop.flag or (watch is not None and watch()))
+                      if go_on else (lambda: True))
         if not go_on:
             log.stop_reason = settled.log.stop_reason or "interrupted during the settle"
     wall = time.perf_counter() - start
+    if watch is not None and watch.crossing is not None:
+        log.stop_reason = f"{watch.crossing.describe()} (limits.on_violation = \"stop\")"
     summary = summarize(scenario=scenario.name, allocator=allocator, team=scenario.team,
                         log=log, control_dt=scenario.control_dt, sim_dt=scenario.sim_dt,
                         wall_time_s=wall, squeeze_N=scenario.squeeze_N)
@@ -173,6 +218,16 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     summary.update(sensing_summary(scenario, sim, log, settled))
     if order_search is not None:
         summary["order"] = order_search.as_json()
+    verdict = add_verdict(summary, scenario.team, log, tolerance_m=scenario.tolerance_m,
+                          unmet_tolerance_Nm=scenario.unmet_tolerance_Nm,
+                          on_violation=scenario.on_violation, reference_crossings=planned,
+                          stop_crossing=None if watch is None else watch.crossing)
+    summary["payload_mass_kg"] = float(scenario.team.payload.mass)
+    if ref.starts:  # arms without ik_seed: the posture the planner chose
+        summary["ik_starts"] = {name: {"q": [float(x) for x in c.q], "start": c.label,
+                                       "tried": c.tried, "converged": c.converged}
+                                for name, c in ref.starts.items()}
+    summary["provenance"] = provenance(scenario, command)
     title = f"{scenario.name} ({allocator})"
     files = []
     with staged_dir(out_dir) as tmp:
@@ -198,4 +253,22 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                            allocator, scenario.plant.engine, control_dt=scenario.control_dt)
             files.append(write_run_replay(tmp / "replay.html", [view]))
     files = [out_dir / f.name for f in files]
-    return RunResult(out_dir, summary, log, files)
+    return RunResult(out_dir, summary, log, files, verdict, planned)
+
+
+class _LimitWatch:
+    """``limits.on_violation = "stop"``: polled after every control step (the
+    simulator's ``should_stop``), True once the plant's state is beyond a joint
+    velocity or position limit; :attr:`crossing` says where."""
+
+    def __init__(self, scenario: Scenario, ref: Reference, sim: Simulator):
+        self.arms, self.times, self.plant = scenario.team.arms, ref.times, sim.plant
+        self.steps = 0
+        self.crossing: LimitCrossing | None = None
+
+    def __call__(self) -> bool:
+        self.steps += 1  # polled once per step: the state is that of sample ``steps``
+        qs, vs = self.plant.measure()
+        t = float(self.times[min(self.steps, len(self.times) - 1)])
+        self.crossing = first_crossing(self.arms, t, qs, vs)
+        return self.crossing is not None

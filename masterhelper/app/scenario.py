@@ -12,6 +12,8 @@ The checks live in :mod:`.scenario_build` (section by section; the arms in
 
 from __future__ import annotations
 
+import copy
+import json
 import math
 import os
 import re
@@ -66,7 +68,11 @@ class Scenario:
         sensors: ``[sensors]``: per sensor present, its values (defaults filled).
         object_feedback: ``control.object_feedback`` (mode ``"none"``: off).
         settle: The settle's ``[simulation]`` keys (:mod:`masterhelper.sim.settle`).
-        raw: The parsed TOML.
+        on_violation: ``limits.on_violation``: "report" or "stop".
+        tolerance_m: ``tracking.tolerance_m``, the object error a followed run stays within [m].
+        unmet_tolerance_Nm: ``tracking.unmet_tolerance_Nm`` [N m].
+        overrides: The ``--set`` overrides applied to the file (dotted key -> value).
+        raw: The parsed TOML (overrides applied).
     """
 
     path: Path
@@ -94,6 +100,10 @@ class Scenario:
     sensors: dict = field(default_factory=dict)
     object_feedback: ObjectFeedbackParams = field(default_factory=ObjectFeedbackParams)
     settle: SettleParams = field(default_factory=SettleParams)
+    on_violation: str = "report"
+    tolerance_m: float = 0.01
+    unmet_tolerance_Nm: float = 1e-6
+    overrides: dict = field(default_factory=dict)
     raw: dict = field(repr=False, default_factory=dict)
 
     def allocator_options(self, allocator: str) -> dict:
@@ -136,7 +146,8 @@ def load(path: str | os.PathLike, overrides: dict[str, object] | None = None) ->
     """Read and validate a scenario file.
 
     Args:
-        path: TOML file (or a bundled scenario's name).
+        path: TOML file (or a bundled scenario's name), or a run's ``summary.json``
+            (the resolved scenario it holds, :func:`load_resolved`).
         overrides: Dotted keys to set before validation, e.g. ``{"ring.m": 4}``.
 
     Raises:
@@ -147,6 +158,8 @@ def load(path: str | os.PathLike, overrides: dict[str, object] | None = None) ->
         data = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(str(path), "", f"cannot read: {exc.strerror}") from None
+    if path.suffix == ".json":  # a run's summary.json: the scenario it ran, resolved
+        return load_resolved(_resolved_of(path, data), overrides, origin=path)
     try:
         raw = tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError as exc:
@@ -158,7 +171,37 @@ def load(path: str | os.PathLike, overrides: dict[str, object] | None = None) ->
                             f"{_quote_line(data, str(exc))}") from None
     for dotted, value in (overrides or {}).items():
         _set_dotted(raw, dotted, value, path)
-    return Scenario(**Builder(path, raw).build())
+    return Scenario(**Builder(path, raw).build(), overrides=dict(overrides or {}))
+
+
+def load_resolved(resolved: dict, overrides: dict[str, object] | None = None, *,
+                  origin: str | os.PathLike = "<resolved scenario>") -> Scenario:
+    """A scenario from its resolved form (``summary.json`` ``provenance.scenario``).
+
+    Args:
+        resolved: Every key's value, as :func:`masterhelper.app.provenance.resolved_scenario`
+            gives it (robot paths absolute).
+        overrides: More dotted keys to set.
+        origin: Where it came from, for messages.
+    """
+    path = Path(origin)
+    if not isinstance(resolved, dict):
+        raise ScenarioError(str(path), "", "a resolved scenario is a table, got "
+                            f"{type(resolved).__name__}")
+    raw = copy.deepcopy(resolved)
+    for dotted, value in (overrides or {}).items():
+        _set_dotted(raw, dotted, value, path)
+    return Scenario(**Builder(path, raw).build(), overrides=dict(overrides or {}))
+
+
+def _resolved_of(path: Path, data: bytes) -> dict:
+    """The resolved scenario a summary.json holds."""
+    try:
+        resolved = json.loads(data.decode("utf-8"))["provenance"]["scenario"]
+    except (ValueError, KeyError, TypeError):
+        raise ScenarioError(str(path), "provenance.scenario", "not a summary.json holding its "
+                            "resolved scenario (written by `masterhelper run`)") from None
+    return resolved
 
 
 def _quote_line(data: bytes, message: str) -> str:

@@ -28,6 +28,9 @@ from .scenario_arms import ArmBuilder, arm_key
 from .scenario_sensing import SensingBuilder
 from .schema import schema
 
+#: ``limits.on_violation`` values.
+ON_VIOLATION = ("report", "stop")
+
 
 class Builder(ArmBuilder, SensingBuilder):
     """Checks the parsed TOML against the schema and builds the scenario's objects."""
@@ -40,6 +43,13 @@ class Builder(ArmBuilder, SensingBuilder):
         control = self.section(top["control"], SCHEMA["control"], "control")
         sim = self.section(top["simulation"], SCHEMA["simulation"], "simulation")
         out = self.section(top["output"], SCHEMA["output"], "output")
+        limits = self.section(top["limits"], SCHEMA["limits"], "limits")
+        if limits["on_violation"] not in ON_VIOLATION:
+            hint = close_matches(limits["on_violation"], ON_VIOLATION)
+            sug = f"; did you mean {hint[0]!r}?" if hint else ""
+            self.fail("limits.on_violation", f"expected one of {ON_VIOLATION}, got "
+                      f"{limits['on_violation']!r}{sug}")
+        tracking = self.section(top["tracking"], SCHEMA["tracking"], "tracking")
         payload = self.payload(self.section(top["payload"], SCHEMA["payload"], "payload"))
         trajectory = self.trajectory(top["trajectory"])
         if (top["arms"] is None) == (top["ring"] is None):
@@ -112,7 +122,9 @@ class Builder(ArmBuilder, SensingBuilder):
             max_residual=sim["max_residual"], output_dir=out["dir"], plots=out["plots"],
             replay=out["replay"], options=options, plant=plant, robust=robust,
             robust_options=robust_options, order_auto=order_auto, squeeze_N=squeeze,
-            sensors=sensors, object_feedback=object_feedback, settle=settle, raw=self.raw)
+            sensors=sensors, object_feedback=object_feedback, settle=settle,
+            on_violation=limits["on_violation"], tolerance_m=tracking["tolerance_m"],
+            unmet_tolerance_Nm=tracking["unmet_tolerance_Nm"], raw=self.raw)
 
     def squeeze(self, value, team: Team) -> list[float] | None:
         """``control.squeeze_N``, one tension per member of the team's virtual linkage."""

@@ -42,6 +42,9 @@ CORE: dict[str, dict[str, Key]] = {
         "output": Key("table", {}, "what `run` writes and where"),
         "sensors": Key("table", {}, "sensors beyond the joints, one [sensors.<name>] table "
                        "each (absent: not there; README, \"Compliant grasps\")"),
+        "limits": Key("table", {}, "what a run does when the plant crosses a joint velocity "
+                      "or position limit"),
+        "tracking": Key("table", {}, "when a run counts as followed (summary.json `followed`)"),
     },
     "world": {
         "gravity": Key("vec3", [0.0, 0.0, -9.81], "gravity acceleration in the world [m/s^2]"),
@@ -61,9 +64,28 @@ CORE: dict[str, dict[str, Key]] = {
                                  "arms: limits on absolute link-angle generalized forces)"),
         "kp": Key("float", 100.0, "position gain [1/s^2]"),
         "kd": Key("float", 20.0, "velocity gain [1/s]"),
-        "ik_seed": Key("floats", None, "configuration IK starts from (picks the branch) [rad]"),
+        "ik_seed": Key("floats", None, "configuration IK starts from (picks the branch) [rad]; "
+                       "if absent the planner tries several starts and reports its choice"),
         "locked_joints": Key("any", None, "joints to lock, e.g. a gripper's fingers: a list of "
                              "names (locked at 0) or a table name = value"),
+        "velocity_limit": Key("any", "urdf", "per-joint |q̇| limits [rad/s]: a list (one per "
+                              "joint), \"urdf\" (the URDF's velocity limits) or \"none\""),
+        "position_limit": Key("any", "urdf", "per-joint position limits [rad]: a list of "
+                              "[lower, upper] pairs or numbers x (|q| <= x), one per joint, "
+                              "\"urdf\" (the URDF's) or \"none\""),
+        "ros2": Key("table", {}, "[arms.ros2]: the arm's ROS 2 topics (`masterhelper ros2`)"),
+    },
+    "arms.ros2": {
+        "joint_states": Key("str", "/<arm>/joint_states", "sensor_msgs/JointState topic "
+                            "(joint_state_broadcaster); joints matched by name"),
+        "controller": Key("str", "effort_controller", "name of the arm's effort controller "
+                          "(effort_controllers/JointGroupEffortController)"),
+        "commands": Key("str", "/<arm>/<controller>/commands", "std_msgs/Float64MultiArray "
+                        "effort command topic, values in `joints` order [N m]"),
+        "joints": Key("any", None, "the arm's joint names on ROS, in the model's joint order "
+                      "(default: the model's own names)"),
+        "wrench": Key("str", "/<arm>/ft_sensor/wrench", "geometry_msgs/WrenchStamped topic "
+                      "of a wrist F/T sensor (read only where a sensor asks for it)"),
     },
     "ring": {
         "m": Key("int", 6, "number of arms", positive=True),
@@ -82,6 +104,8 @@ CORE: dict[str, dict[str, Key]] = {
         "kd": Key("float", 20.0, "velocity gain [1/s]"),
         "ik_seed": Key("floats", None, "configuration IK starts from, for every arm [rad]"),
         "locked_joints": Key("any", None, "as in [[arms]], for every arm"),
+        "velocity_limit": Key("any", "urdf", "as in [[arms]], for every arm"),
+        "position_limit": Key("any", "urdf", "as in [[arms]], for every arm"),
     },
     "payload": {
         "mass": Key("float", None, "mass [kg]", required=True, positive=True),
@@ -142,6 +166,21 @@ CORE: dict[str, dict[str, Key]] = {
         "delay_steps": Key("int", 0, "control periods between a measurement and the torque "
                            "that answers it", nonnegative=True),
         "seed": Key("int", 0, "seed of the measurement noise", nonnegative=True),
+    },
+    "limits": {
+        "on_violation": Key("str", "report", "when the plant crosses a joint velocity or "
+                            "position limit: \"report\" (the run goes on; the verdict says "
+                            "not followed) or \"stop\" (the run ends there, as a real drive "
+                            "would fault, with a stop_reason naming arm, joint, time, value "
+                            "and limit)"),
+    },
+    "tracking": {
+        "tolerance_m": Key("float", 0.01, "object position error [m] beyond which a run is "
+                           "not followed (default 1 cm: simulation.max_residual's default, the "
+                           "gap at which a grasp counts as lost)", positive=True),
+        "unmet_tolerance_Nm": Key("float", 1e-6, "unmet torque [N m] (limit coordinates, "
+                                  "per joint) beyond which a run is not followed (capacity's "
+                                  "criterion)", positive=True),
     },
     "output": {
         "dir": Key("str", None, "output folder (relative to the working directory); "

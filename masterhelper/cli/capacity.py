@@ -14,7 +14,8 @@ from ..app.capacity import (
     format_table,
     write_margin_plot,
 )
-from ..app.outputs import check_writable, staged_dir, write_json
+from ..app.outputs import check_fresh, check_writable, staged_dir, write_json
+from ..app.provenance import provenance
 from .common import EXIT_OK, add_scenario_arguments, load_scenario, on_trajectory
 
 
@@ -32,6 +33,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "search beyond)")
     p.add_argument("--json", metavar="FILE", help="also write the JSON here")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-capacity)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the output folder's results (else a folder holding results "
+                   "is refused)")
     return p
 
 
@@ -44,11 +48,13 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-capacity"
     check_writable(out)
+    check_fresh(out, args.overwrite)
     if args.json:
         check_writable(args.json, folder=False)
     with on_trajectory(sc):
         report = evaluate(sc, allocators, order=args.order)
     data = report.as_json()
+    data["provenance"] = provenance(sc, getattr(args, "command_line", None))
     with staged_dir(out) as tmp:
         files = [write_json(tmp / "capacity.json", data),
                  write_margin_plot(tmp / "capacity_margin.png", report)]

@@ -34,6 +34,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--allocator", action="extend", nargs="+", metavar="NAME",
                    help="allocators to run at every point, or 'all' (default: the scenario's)")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-sweep)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="discard the results already in --out and compute every point (else "
+                   "the same sweep resumes and another sweep's folder is refused)")
     p.add_argument("--workers", type=int, metavar="N",
                    help=f"local cluster's worker processes (default: cores, {os.cpu_count()})")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -71,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
                       progress=None if quiet else live_progress("validating", "points"))
     out = Path(args.out) if args.out else Path("runs") / f"{plan.name}-sweep"
     check_writable(out)
-    resume_rows(out, plan)  # another sweep's folder: fail before starting a cluster
+    resume_rows(out, plan, args.overwrite)  # another sweep's folder: fail before a cluster
     from distributed import Client  # dask.distributed loads on use (a second)
 
     with Interrupt() as stop, contextlib.ExitStack() as stack:
@@ -91,12 +94,14 @@ def run(args: argparse.Namespace) -> int:
         result = sweep(args.scenario, args.grid, client=client, out_dir=out, plan=plan,
                        progress=None if quiet else live_progress(f"{plan.name} sweep",
                                                                  "points"),
-                       should_stop=lambda: stop.flag, command=_command(args))
+                       should_stop=lambda: stop.flag, command=_command(args),
+                       overwrite=args.overwrite)
     names = ", ".join(f.name for f in result.files)
     print(f"sweep: {len(result.rows)} of {len(plan.points)} points in {result.out_dir}/ "
           f"({result.computed} computed now, {result.reused} reused) in "
-          f"{result.wall_time_s:.1f} s on {workers} worker(s); {result.incomplete} stopped "
-          f"early or failed (see complete, stop_reason)")
+          f"{result.wall_time_s:.1f} s on {workers} worker(s); {result.not_followed} not "
+          f"followed (see followed, followed_reasons), {result.incomplete} stopped early or "
+          f"failed (see complete, stop_reason)")
     print(f"results in {result.out_dir}/: {names}")
     if result.interrupted:
         print(f"masterhelper: sweep stopped early: interrupted; {len(result.rows)} finished "
