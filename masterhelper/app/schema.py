@@ -133,12 +133,13 @@ CORE: dict[str, dict[str, Key]] = {
                                "(mode and gains)"),
     },
     "simulation": {
-        "dt": Key("float", DEFAULT_SIM_DT, "simulation step [s]; divides the control period",
+        "dt": Key("float", DEFAULT_SIM_DT, "simulation step [s] of MuJoCo and of the pinocchio "
+                  "engine's \"euler\" integrator; divides the control period",
                   positive=True),
         "duration": Key("float", None, "simulated time [s]; the trajectory's duration if absent",
                         positive=True),
         "baumgarte": Key("floats", None, "constraint stabilisation [Kp 1/s^2, Kd 1/s]; "
-                         "critically damped at 1/(50 dt) if absent"),
+                         "critically damped at 1/(50 dt) if absent (pinocchio engine, \"euler\")"),
         "max_residual": Key("float", 1e-2, "tool-grasp gap that stops the run [m]",
                             positive=True),
         **SETTLE_KEYS,
