@@ -111,8 +111,9 @@ def test_friction_is_the_stated_torque_applied_at_every_substep():
     v = np.array([0.3, -0.02, 0.0])
     np.testing.assert_allclose(friction.torque(v), -2.0 * v - 3.0 * np.tanh(v / 0.05))
     ref = reference_for(sc)
-    with_f = ClosedChain(sc.team, friction=friction)
-    without = ClosedChain(sc.team)
+    # The "euler" integrator's sub-step (the Runge-Kutta stages: test_closed_chain.py).
+    with_f = ClosedChain(sc.team, friction=friction, integrator="euler")
+    without = ClosedChain(sc.team, integrator="euler")
     without.compiled = False  # the same (Python) sub-step loop on both: bit for bit
     for chain in (with_f, without):
         chain.reset_on_reference(ref, 40)
@@ -203,7 +204,9 @@ def test_summary_reports_plant_robust_and_estimate(tmp_path):
     result = run(sc, tmp_path / "r", replay=False)
     s = result.summary
     assert s["plant"]["payload_mass_scale"] == 1.2 and s["plant"]["engine"] == "pinocchio"
-    assert set(PlantParams().as_dict()) == set(s["plant"])
+    # Every [plant] value, and what the engine reports of itself (its integrator).
+    assert set(PlantParams().as_dict()) | {"pinocchio"} == set(s["plant"])
+    assert s["plant"]["pinocchio"] == {"integrator": "rk3", "rk_steps": 1}
     assert s["robust"]["variant"] == "adaptive" and "gain" in s["robust"]
     assert s["payload_estimate"]["true_mass_kg"] == pytest.approx(36.0)
     assert (tmp_path / "r" / "payload_estimate.png").stat().st_size > 1000
