@@ -47,7 +47,18 @@ find_package(nanobind CONFIG REQUIRED)
 
 # NOMINSIZE: nanobind would otherwise build with -Os (1.7x slower step).
 # No -march=native: the wheel's library is built for baseline x86-64.
-nanobind_add_module(_cascade NOMINSIZE src/cascade.cpp)
+# proxsuite's C++ headers (header-only; its wheel ships them in cmeel.prefix/include):
+# the cascade's small QPs run in the compiled step (src/qp.cpp).
+set(MH_CMEEL_INCLUDEDIRS "")
+foreach(prefix IN LISTS MH_CMEEL_PREFIXES)
+  list(APPEND MH_CMEEL_INCLUDEDIRS "${prefix}/include")
+endforeach()
+find_path(MH_PROXSUITE_INCLUDE proxsuite/proxqp/dense/dense.hpp
+  PATHS ${MH_CMEEL_INCLUDEDIRS} NO_DEFAULT_PATH REQUIRED)
+message(STATUS "masterhelper: proxsuite headers: ${MH_PROXSUITE_INCLUDE}")
+
+nanobind_add_module(_cascade NOMINSIZE src/cascade.cpp src/qp.cpp src/floor.cpp)
+target_include_directories(_cascade PRIVATE "${MH_PROXSUITE_INCLUDE}")
 target_link_libraries(_cascade PRIVATE pinocchio::pinocchio_default "${MH_BOOST_PYTHON}")
 # Find libpinocchio and boost_python in site-packages/cmeel.prefix/lib at run time.
 set_target_properties(_cascade PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib")

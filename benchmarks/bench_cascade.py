@@ -9,17 +9,24 @@ microseconds per control step of
 * ``cascade``: the compiled cascade (the default),
   :meth:`masterhelper.control.compiled.CompiledCascade.compute_flat` on flat arrays
   (torques and every per-arm diagnostic into preallocated flat arrays, condition
-  numbers only where a hand-on needs them); also with every condition number
-  (``cascade_cond``) and :meth:`~masterhelper.control.compiled.CompiledCascade.compute`
-  with per-arm lists, returning the full :class:`~masterhelper.control.step.Step`
-  (``cascade_step``, what the simulator calls);
+  numbers only where a hand-on needs them; what the simulator calls); also with
+  every condition number (``cascade_cond``), and
+  :meth:`~masterhelper.control.compiled.CompiledCascade.compute`, returning the
+  :class:`~masterhelper.control.step.Step` API, on the same flat arrays
+  (``cascade_step``: the Step's per-arm objects are made on first access), with
+  every per-arm object made (``cascade_step_arms``: ``step.arms`` read), and from
+  per-arm lists (``cascade_step_lists``: the lists concatenated first);
 * every other allocator in the registry (``masterhelper.control.allocator_names()``:
   ``qp``, ``pseudo-inverse``, ``erhart-hirche``, and any registered later), ``compute``;
 * ``floor``: for each arm one ``pin.rnea`` on its own model and one
   ``pin.computeFrameJacobian`` of its tool, each timed alone in its own loop,
   summed over the arms: the least Pinocchio work any allocator must do from Python;
 * ``floor_cpp``: the same rnea and computeFrameJacobian per arm in one C++ loop
-  (:meth:`masterhelper.control.compiled.CompiledCascade.floor`), one call for the team.
+  (:meth:`masterhelper.control.compiled.CompiledCascade.floor`, ``src/floor.cpp``),
+  one call for the team.
+
+Targets (benchmarks/README.md): ``cascade_step / cascade`` <= 1.3 at m = 8,
+``cascade / floor_cpp`` <= 1.3 at m = 8 and 64; the table prints both ratios.
 
 Arms 1..m-1 have the UR5's URDF effort limits, arm m is unlimited (the
 cascade's last arm takes what is left, Eq. 29 of Gao & Cheng 1991). The payload
@@ -245,7 +252,9 @@ def run_m(m: int, repeats: int) -> dict:
     q, v, _, _, a_d = flat
     timers += [Timer("cascade_us", comp.compute_flat, flat, repeats),
                Timer("cascade_cond_us", comp.compute_flat, (*flat, True), repeats),
-               Timer("cascade_step_us", comp.compute, state, repeats),
+               Timer("cascade_step_us", comp.compute, flat, repeats),
+               Timer("cascade_step_arms_us", lambda *x: comp.compute(*x).arms, flat, repeats),
+               Timer("cascade_step_lists_us", comp.compute, state, repeats),
                Timer("floor_cpp_us", comp.floor, (q, v, a_d), repeats),
                Timer("reference_us", ref.compute, state, repeats)]
     row: dict = {"m": m}
@@ -262,7 +271,8 @@ def run_m(m: int, repeats: int) -> dict:
     load = os.getloadavg()[0]
     times = measure(timers, repeats)
     row["floor_us"] = sum(v for k, v in times.items() if k.startswith(("rnea_", "jacobian_")))
-    for key in ("cascade_us", "cascade_cond_us", "cascade_step_us", "floor_cpp_us",
+    for key in ("cascade_us", "cascade_cond_us", "cascade_step_us", "cascade_step_arms_us",
+                "cascade_step_lists_us", "floor_cpp_us",
                 "reference_us", *baselines.values()):
         if key in times:
             row[key] = times[key]
@@ -274,6 +284,7 @@ def run_m(m: int, repeats: int) -> dict:
     row["compiled"] = bool(out.compiled)
     row["cascade_over_floor"] = row["cascade_us"] / row["floor_us"]
     row["cascade_over_floor_cpp"] = row["cascade_us"] / row["floor_cpp_us"]
+    row["step_over_cascade"] = row["cascade_step_us"] / row["cascade_us"]
     row["qp_over_cascade"] = row["qp_us"] / row["cascade_us"] if row["qp_us"] else None
     parts = ", ".join(f"{k[:-3]} {v:.1f}" for k, v in row.items()
                       if k.endswith("_us") and v is not None)
@@ -292,16 +303,19 @@ def markdown(report: dict) -> str:
         "Versions: " + ", ".join(f"{k} {v}" for k, v in report["versions"].items()),
         "",
         "| m | floor µs | floor_cpp µs | cascade µs | cascade / floor | cascade / floor_cpp "
-        "| cascade_cond µs | cascade_step µs | reference µs | qp µs | qp / cascade "
+        "| cascade_cond µs | cascade_step µs | cascade_step / cascade | cascade_step_arms µs "
+        "| cascade_step_lists µs | reference µs | qp µs | qp / cascade "
         "| pseudo-inverse µs | erhart-hirche µs | saturated |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in report["results"]:
         lines.append(
             f"| {r['m']} | {_fmt(r['floor_us'])} | {_fmt(r['floor_cpp_us'])} "
             f"| {_fmt(r['cascade_us'])} | {_fmt(r['cascade_over_floor'], 2)} "
             f"| {_fmt(r['cascade_over_floor_cpp'], 2)} | {_fmt(r['cascade_cond_us'])} "
-            f"| {_fmt(r['cascade_step_us'])} | {_fmt(r['reference_us'])} "
+            f"| {_fmt(r['cascade_step_us'])} | {_fmt(r['step_over_cascade'], 2)} "
+            f"| {_fmt(r['cascade_step_arms_us'])} | {_fmt(r['cascade_step_lists_us'])} "
+            f"| {_fmt(r['reference_us'])} "
             f"| {_fmt(r['qp_us'])} | {_fmt(r['qp_over_cascade'], 1)} | {_fmt(r['pinv_us'])} "
             f"| {_fmt(r['eh_us'])} | {r['saturated_arms']}/{r['limited_arms']} |")
     return "\n".join(lines) + "\n"
@@ -321,6 +335,7 @@ def plot(report: dict, path: Path) -> None:
               ("floor_cpp_us", "floor, C++ loop", "k:"),
               ("cascade_us", "cascade, compiled compute_flat", "C0o-"),
               ("cascade_step_us", "cascade, compiled compute (Step)", "C0s:"),
+              ("cascade_step_arms_us", "cascade, compiled compute, arms made", "C0d:"),
               ("reference_us", "cascade, reference", "C1o-"),
               ("qp_us", "qp", "C2^-"), ("pinv_us", "pseudo-inverse", "C3v-"),
               ("eh_us", "erhart-hirche", "C4d-")]

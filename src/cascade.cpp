@@ -2,81 +2,57 @@
 // in one compiled call per control step, and the Pinocchio closed chain's
 // sub-step loop in one call per control period.
 //
-// The specification is masterhelper/controller.py (MasterHelperController.compute):
-// this file computes the same numbers, to round-off, on the same pin.Model objects
-// (taken from Python through the pin wheel's own boost::python converters).
-// All dynamics and spatial algebra come from Pinocchio: rnea, difference,
-// integrate, constraintDynamics, SE3 actions on joint motion subspaces.
+// The specification is masterhelper/control/cascade.py
+// (MasterHelperController.allocate, with the squeeze of Allocator.apply_squeeze in
+// control/allocator.py); src/README.md maps every function here to its Python
+// counterpart. This file computes the same numbers, to round-off, on the same
+// pin.Model objects (taken from Python through the pin wheel's own boost::python
+// converters); masterhelper/control/compiled.py is its Python side. All dynamics
+// and spatial algebra come from Pinocchio: rnea, difference, integrate,
+// constraintDynamics, Jacobian time variation, SE3 actions on joint motion subspaces.
 //
 // Built against the pin wheel's libpinocchio (exact same version as `pin` at run
 // time), without -march=native, with nanobind's NOMINSIZE.
 
-// Pinocchio first: it sets the Boost.MPL limits that boost::python then uses.
-#include <pinocchio/fwd.hpp>
+#include "kernel.hpp"
+
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
 #include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/proximal.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
-#include <pinocchio/multibody/data.hpp>
-#include <pinocchio/multibody/model.hpp>
 #include <pinocchio/multibody/visitor.hpp>
 
-#include <boost/python/extract.hpp>
-
-#include <nanobind/nanobind.h>
-#include <nanobind/ndarray.h>
+#include <nanobind/eigen/dense.h>
 #include <nanobind/stl/vector.h>
 
-#include <Eigen/Dense>
 #include <Eigen/SVD>
 
 #include <cmath>
 #include <limits>
 #include <stdexcept>
-#include <string>
 #include <vector>
 
-namespace nb = nanobind;
-
+namespace mh {
 namespace {
 
-using Model = pinocchio::Model;
-using Data = pinocchio::Data;
 using Matrix6x = Data::Matrix6x;
-using VectorXd = Eigen::VectorXd;
-using MatrixXd = Eigen::MatrixXd;
 // Task-space matrices: at most 6 x 6 (planar 3, spatial 6), no heap.
 using SmallMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 6, 6>;
-
-using InVec = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using OutVec = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using OutBool = nb::ndarray<bool, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using OutArray = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
-using InMatrix = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-using InIndex = nb::ndarray<const int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using BoolVec = Eigen::Matrix<bool, Eigen::Dynamic, 1>;
 
 //: Condition numbers up to this one are taken from the eigenvalues of the
 //: Jacobian's Gram matrix (relative round-off ~ eps cond^2 <= 2e-12); larger
-//: ones from a singular value decomposition, as in the reference.
+//: ones from a singular value decomposition, as in the reference. Non-square
+//: hand-ons (an SVD least squares, as the reference's) are compiled up to it.
 constexpr double kGramCondition = 1e2;
 //: Square Jacobians with cond <= this (and <= max_condition) pass deficits on by
 //: an LU solve of J^T f = deficit (relative round-off ~ eps cond <= 2e-12);
 //: other hand-ons are left to the reference (see Cascade::transmit).
 constexpr double kLuCondition = 1e4;
-enum Status { kDone = 0, kProjection = 1, kIllConditioned = 2 };
+enum Status { kDone = 0, kProjection = 1, kIllConditioned = 2, kSqueeze = 3 };
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-template <class T>
-T &extract_ref(nb::handle h, const char *what) {
-  boost::python::extract<T &> ex(h.ptr());
-  if (!ex.check())
-    throw nb::type_error(
-        (std::string(what) + ": expected the pinocchio object (is `import pinocchio` done, "
-                             "and is masterhelper built against this pin version?)")
-            .c_str());
-  return ex();
-}
 
 // One column block of the LOCAL frame Jacobian from the joint placements that
 // rnea has just computed (data.liMi, the joints' motion subspaces): the
@@ -98,56 +74,52 @@ struct LocalJacobianStep : pinocchio::fusion::JointUnaryVisitorBase<LocalJacobia
 
 struct ArmKernel {
   Model model;
-  Data data;
-  Data floor_data;
+  Data data, rate_data;
+  ArmSpec spec;
   pinocchio::FrameIndex frame_id = 0;
   pinocchio::JointIndex joint_id = 0;
-  bool mimic = false;
-  int nq = 0, nv = 0, q_off = 0, v_off = 0;
-  double kp = 0.0, kd = 0.0;
-  bool limited = false, identity_map = true, projected = false;
-  VectorXd limit;
-  MatrixXd L, Linv;  // limit map and its inverse (nv, nv)
-  SmallMatrix chain;  // g_{i+1} M g_i dual action, task rows (dim, dim); empty for the last arm
+  bool mimic = false, identity_map = true;
+  int nq = 0, nv = 0, q_off = 0, v_off = 0, j_off = 0;
+  VectorXd limit_qp;  // the projector's limits: inf -> 1e20
 
-  // Buffers.
-  VectorXd q, v, q_d, v_d, a_d, dq, a, help, required, limited_required, clipped, tau, deficit,
-      untransmitted, tmp;
-  Matrix6x J6, J6_floor;
-  MatrixXd J;  // task rows (dim, nv)
-  Eigen::VectorXd f;  // (dim,)
+  // Per step: feedback, own torque, Jacobians.
+  VectorXd q, v, dq, a, own;
+  Matrix6x J6, dJ6;
+  MatrixXd J, J_held;  // task rows (dim, nv); J_held: predicted over the squeeze's hold
+  // Per pass: the cascade's outputs for this arm.
+  VectorXd help, required, limited_required, clipped, tau, deficit, untransmitted, tmp, extra;
+  BoolVec saturated;
+  VectorXd f, handed;  // (dim,)
+  double cond = kNaN;
+  // The plain pass, kept for the squeeze.
+  VectorXd required_plain, tau_plain;
+  BoolVec saturated_plain;
+  // Hand-on.
   SmallMatrix gram;
   Eigen::SelfAdjointEigenSolver<SmallMatrix> eig;
   Eigen::PartialPivLU<SmallMatrix> lu;
   SmallMatrix inverse;
+  Projector projector{1, 1};
+  ProjectionResult projection;
+};
+
+struct Outputs {
+  double *tau = nullptr, *required = nullptr, *zero_payload = nullptr, *help = nullptr,
+         *deficit = nullptr, *wrench_missing = nullptr, *handed_on = nullptr,
+         *untransmitted = nullptr, *condition = nullptr, *jacobian = nullptr,
+         *squeeze = nullptr;
+  bool *saturated = nullptr;
 };
 
 class Cascade {
  public:
-  Cascade(std::vector<nb::object> models, std::vector<int64_t> tool_frames, InIndex rows,
-          std::vector<InMatrix> chain, std::vector<double> kp, std::vector<double> kd,
-          std::vector<InVec> limits, std::vector<bool> limited, std::vector<InMatrix> limit_maps,
-          std::vector<InMatrix> limit_maps_inv, std::vector<bool> projected, double max_condition,
+  Cascade(const Cascade &) = delete;
+  Cascade &operator=(const Cascade &) = delete;
+  Cascade(const std::vector<ArmSpec> &specs, InIndex rows, double max_condition,
           bool master_only)
       : max_condition_(max_condition), master_only_(master_only) {
-    const size_t m = models.size();
-    if (m == 0) throw std::invalid_argument("models: a team needs at least one arm");
-    auto same = [m](size_t n, const char *name) {
-      if (n != m)
-        throw std::invalid_argument(std::string(name) + ": expected one per arm (" +
-                                    std::to_string(m) + "), got " + std::to_string(n));
-    };
-    same(tool_frames.size(), "tool_frames");
-    same(kp.size(), "kp");
-    same(kd.size(), "kd");
-    same(limits.size(), "limits");
-    same(limited.size(), "limited");
-    same(limit_maps.size(), "limit_maps");
-    same(limit_maps_inv.size(), "limit_maps_inv");
-    same(projected.size(), "projected");
-    if (chain.size() != m - 1)
-      throw std::invalid_argument("chain: expected m - 1 = " + std::to_string(m - 1) +
-                                  " matrices, got " + std::to_string(chain.size()));
+    const size_t m = specs.size();
+    if (m == 0) throw std::invalid_argument("arms: a team needs at least one arm");
     for (size_t k = 0; k < rows.shape(0); ++k) {
       const int64_t r = rows(k);
       if (r < 0 || r > 5) throw std::invalid_argument("rows: task rows must be in 0..5");
@@ -157,82 +129,81 @@ class Cascade {
     if (dim_ < 1 || dim_ > 6) throw std::invalid_argument("rows: 1 to 6 task rows expected");
 
     arms_.resize(m);
-    int q_off = 0, v_off = 0;
+    int q_off = 0, v_off = 0, j_off = 0;
     for (size_t i = 0; i < m; ++i) {
       ArmKernel &arm = arms_[i];
-      arm.model = extract_ref<Model>(models[i], "models");
+      const std::string who = "arms[" + std::to_string(i) + "]";
+      arm.spec = specs[i];
+      arm.model = extract_ref<Model>(specs[i].model, (who + ".model").c_str());
       arm.data = Data(arm.model);
-      arm.floor_data = Data(arm.model);
+      arm.rate_data = Data(arm.model);
       arm.nq = arm.model.nq;
       arm.nv = arm.model.nv;
       arm.q_off = q_off;
       arm.v_off = v_off;
+      arm.j_off = j_off;
       q_off += arm.nq;
       v_off += arm.nv;
-      const int64_t fid = tool_frames[i];
+      j_off += dim_ * arm.nv;
+      const int64_t fid = specs[i].tool_frame;
       if (fid < 0 || fid >= static_cast<int64_t>(arm.model.nframes))
-        throw std::invalid_argument("tool_frames: frame id " + std::to_string(fid) +
-                                    " out of range for arm " + std::to_string(i));
+        throw std::invalid_argument(who + ".tool_frame: frame id " + std::to_string(fid) +
+                                    " out of range");
       arm.frame_id = static_cast<pinocchio::FrameIndex>(fid);
       arm.joint_id = arm.model.frames[arm.frame_id].parentJoint;
       arm.mimic = arm.model.mimic_joint_supports[arm.joint_id].size() > 1;
-      arm.kp = kp[i];
-      arm.kd = kd[i];
-      arm.limited = limited[i];
-      arm.projected = projected[i];
       const int n = arm.nv;
-      if (static_cast<int>(limits[i].shape(0)) != n)
-        throw std::invalid_argument("limits: arm " + std::to_string(i) + " needs " +
-                                    std::to_string(n) + " values");
-      arm.limit = Eigen::Map<const VectorXd>(limits[i].data(), n);
-      auto to_matrix = [n, i](const InMatrix &a, const char *name) {
-        if (static_cast<int>(a.shape(0)) != n || static_cast<int>(a.shape(1)) != n)
-          throw std::invalid_argument(std::string(name) + ": arm " + std::to_string(i) +
-                                      " needs shape (" + std::to_string(n) + ", " +
-                                      std::to_string(n) + ")");
-        return MatrixXd(
-            Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-                a.data(), n, n));
-      };
-      arm.L = to_matrix(limit_maps[i], "limit_maps");
-      arm.Linv = to_matrix(limit_maps_inv[i], "limit_maps_inv");
-      arm.identity_map = arm.L.isIdentity(0.0) && arm.Linv.isIdentity(0.0);
-      if (i + 1 < m) {
-        const InMatrix &c = chain[i];
-        if (static_cast<int>(c.shape(0)) != dim_ || static_cast<int>(c.shape(1)) != dim_)
-          throw std::invalid_argument("chain: link " + std::to_string(i) + " needs shape (" +
-                                      std::to_string(dim_) + ", " + std::to_string(dim_) + ")");
-        arm.chain = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic,
-                                                   Eigen::RowMajor>>(c.data(), dim_, dim_);
-      }
-      for (VectorXd *x : {&arm.v, &arm.v_d, &arm.a_d, &arm.dq, &arm.a, &arm.help, &arm.required,
+      const ArmSpec &s = arm.spec;
+      if (s.limit.size() != n)
+        throw std::invalid_argument(who + ".limit: needs " + std::to_string(n) + " values");
+      for (const MatrixXd *L : {&s.limit_map, &s.limit_map_inv})
+        if (L->rows() != n || L->cols() != n)
+          throw std::invalid_argument(who + ".limit_map(_inv): needs shape (" +
+                                      std::to_string(n) + ", " + std::to_string(n) + ")");
+      const bool last = i + 1 == m;
+      if (!last && (s.chain.rows() != dim_ || s.chain.cols() != dim_))
+        throw std::invalid_argument(who + ".chain: needs shape (" + std::to_string(dim_) + ", " +
+                                    std::to_string(dim_) + ")");
+      if (last && s.chain.size() != 0)
+        throw std::invalid_argument(who + ".chain: the last arm hands nothing on (empty)");
+      arm.identity_map = s.limit_map.isIdentity(0.0) && s.limit_map_inv.isIdentity(0.0);
+      arm.limit_qp = s.limit.unaryExpr([](double x) { return std::isfinite(x) ? x : 1e20; });
+      for (VectorXd *x : {&arm.v, &arm.dq, &arm.a, &arm.own, &arm.help, &arm.required,
                           &arm.limited_required, &arm.clipped, &arm.tau, &arm.deficit,
-                          &arm.untransmitted, &arm.tmp})
+                          &arm.untransmitted, &arm.tmp, &arm.extra, &arm.required_plain,
+                          &arm.tau_plain})
         x->setZero(n);
+      arm.saturated.setZero(n);
+      arm.saturated_plain.setZero(n);
       arm.q.setZero(arm.nq);
-      arm.q_d.setZero(arm.nq);
       arm.J6.setZero(6, n);
-      arm.J6_floor.setZero(6, n);
+      arm.dJ6.setZero(6, n);
       arm.J.setZero(dim_, n);
+      arm.J_held.setZero(dim_, n);
       arm.f.setZero(dim_);
+      arm.handed.setZero(dim_);
       const int k = std::min(dim_, n);
       arm.gram.setZero(k, k);
       arm.eig = Eigen::SelfAdjointEigenSolver<SmallMatrix>(k);
       arm.lu = Eigen::PartialPivLU<SmallMatrix>(dim_);
+      if (s.projected) arm.projector = Projector(n, dim_);
     }
     nq_ = q_off;
     nv_ = v_off;
-    handed_.setZero(dim_);
+    nj_ = j_off;
   }
 
   int nq() const { return nq_; }
   int nv() const { return nv_; }
   int m() const { return static_cast<int>(arms_.size()); }
   int dim() const { return dim_; }
+  int jacobian_size() const { return nj_; }
+  int members() const { return static_cast<int>(T_.rows()); }
+  bool squeezing() const { return squeeze_; }
 
   void set_outputs(OutVec tau, OutVec required, OutVec zero_payload, OutVec help, OutVec deficit,
-                   OutBool saturated, OutArray wrench_missing, OutArray handed_on,
-                   OutVec untransmitted, OutVec condition) {
+                   OutBool saturated, OutVec wrench_missing, OutVec handed_on,
+                   OutVec untransmitted, OutVec condition, OutVec jacobian, OutVec squeeze) {
     auto check = [](size_t got, size_t want, const char *name) {
       if (got != want)
         throw std::invalid_argument(std::string(name) + ": expected " + std::to_string(want) +
@@ -249,122 +220,78 @@ class Cascade {
     check(handed_on.size(), md, "handed_on");
     check(untransmitted.size(), nv, "untransmitted");
     check(condition.size(), arms_.size(), "condition");
-    out_.tau = tau.data();
-    out_.required = required.data();
-    out_.zero_payload = zero_payload.data();
-    out_.help = help.data();
-    out_.deficit = deficit.data();
-    out_.saturated = saturated.data();
-    out_.wrench_missing = wrench_missing.data();
-    out_.handed_on = handed_on.data();
-    out_.untransmitted = untransmitted.data();
-    out_.condition = condition.data();
+    check(jacobian.size(), nj_, "jacobian");
+    squeeze_size_ = squeeze.size();
+    out_ = {tau.data(),           required.data(),  zero_payload.data(), help.data(),
+            deficit.data(),       wrench_missing.data(), handed_on.data(), untransmitted.data(),
+            condition.data(),     jacobian.data(),  squeeze.data(),      saturated.data()};
     // Keep the arrays alive while their memory is written.
-    owners_ = {nb::cast(tau), nb::cast(required), nb::cast(zero_payload), nb::cast(help),
-               nb::cast(deficit), nb::cast(saturated), nb::cast(wrench_missing),
-               nb::cast(handed_on), nb::cast(untransmitted), nb::cast(condition)};
+    owners_ = {nb::cast(tau),      nb::cast(required),       nb::cast(zero_payload),
+               nb::cast(help),     nb::cast(deficit),        nb::cast(saturated),
+               nb::cast(wrench_missing), nb::cast(handed_on), nb::cast(untransmitted),
+               nb::cast(condition), nb::cast(jacobian),      nb::cast(squeeze)};
     bound_ = true;
   }
 
+  // The commanded squeeze (Allocator.set_squeeze): F, the pure member forces
+  // (m, dim); E, the free null-space directions (n_free, m dim) row k = E[k]
+  // raveled; T, the tension rows of the linkage's D (n_members, m dim).
+  void set_squeeze(const RowMatrixXd &F, const RowMatrixXd &E, const RowMatrixXd &T,
+                   double margin, double accuracy) {
+    const int m = static_cast<int>(arms_.size());
+    if (F.rows() != m || F.cols() != dim_)
+      throw std::invalid_argument("squeeze F: expected shape (m, dim)");
+    if ((E.rows() && E.cols() != m * dim_) || T.cols() != m * dim_)
+      throw std::invalid_argument("squeeze E, T: expected m dim columns");
+    if (static_cast<size_t>(T.rows()) != squeeze_size_)
+      throw std::invalid_argument("squeeze T: one row per squeeze output expected");
+    F_ = F;
+    E_ = E;
+    T_ = T;
+    margin_ = margin;
+    accuracy_ = accuracy;
+    squeeze_ = true;
+  }
+  void clear_squeeze() { squeeze_ = false; }
+
   // One control step. Returns kDone, or (outputs partly written) the reason the
-  // step must be computed by the reference: kProjection when a redundant limited
-  // arm that hands on leaves its limits (the reference projects its deficit with
-  // a QP), kIllConditioned when a hand-on is damped, rank-deficient or
-  // non-square (see transmit()).
-  int step(InVec q, InVec v, InVec q_d, InVec v_d, InVec a_d, bool with_condition) {
+  // step must be computed by the reference: kIllConditioned when a hand-on is
+  // damped or ill-conditioned (see transmit()), kProjection when a redundant
+  // arm's projection QP is degenerate, kSqueeze when the squeeze's QP or its
+  // realized tension is not reproducible to round-off.
+  int step(InVec q, InVec v, InVec q_d, InVec v_d, InVec a_d, bool with_condition, double hold) {
     if (!bound_) throw std::runtime_error("step: call set_outputs first");
-    check_state(q, v, q_d, v_d, a_d);
-    const size_t m = arms_.size();
-    bool have_handed = false;
-    for (size_t i = 0; i < m; ++i) {
-      ArmKernel &arm = arms_[i];
+    check_sizes(q.shape(0), v.shape(0), a_d.shape(0));
+    check_sizes(q_d.shape(0), v_d.shape(0), v_d.shape(0));
+    for (ArmKernel &arm : arms_) {
       const int n = arm.nv;
       arm.q = Eigen::Map<const VectorXd>(q.data() + arm.q_off, arm.nq);
       arm.v = Eigen::Map<const VectorXd>(v.data() + arm.v_off, n);
-      arm.q_d = Eigen::Map<const VectorXd>(q_d.data() + arm.q_off, arm.nq);
-      arm.v_d = Eigen::Map<const VectorXd>(v_d.data() + arm.v_off, n);
-      arm.a_d = Eigen::Map<const VectorXd>(a_d.data() + arm.v_off, n);
+      const auto q_di = Eigen::Map<const VectorXd>(q_d.data() + arm.q_off, arm.nq);
+      const auto v_di = Eigen::Map<const VectorXd>(v_d.data() + arm.v_off, n);
+      const auto a_di = Eigen::Map<const VectorXd>(a_d.data() + arm.v_off, n);
       // Feedback: a = a_d - kd (v - v_d) - kp (q ⊖ q_d).
-      pinocchio::difference(arm.model, arm.q_d, arm.q, arm.dq);
-      arm.a = arm.a_d - arm.kd * (arm.v - arm.v_d) - arm.kp * arm.dq;
-      const VectorXd &own = pinocchio::rnea(arm.model, arm.data, arm.q, arm.v, arm.a);
+      pinocchio::difference(arm.model, q_di, arm.q, arm.dq);
+      arm.a = a_di - arm.spec.kd * (arm.v - v_di) - arm.spec.kp * arm.dq;
+      arm.own = pinocchio::rnea(arm.model, arm.data, arm.q, arm.v, arm.a);
       tool_jacobian(arm);
-      if (have_handed)
-        arm.help.noalias() = arm.J.transpose() * handed_;
-      else
-        arm.help.setZero();
-      arm.required = own + arm.help;
-      if (arm.projected && outside(arm)) return kProjection;
-      clip(arm);
-      // cond(J): exact when asked for (an eigen- or singular-value decomposition
-      // per arm, more than the rest of the step); else NaN, and transmit()
-      // guards its LU solve with the Frobenius bound |J|_F |J^-1|_F >= cond_2.
-      double cond = with_condition ? condition_number(arm) : kNaN;
-
-      double *w_miss = out_.wrench_missing + i * dim_;
-      double *w_on = out_.handed_on + i * dim_;
-      if (master_only_ || i + 1 == m) {
-        arm.f.setZero();
-        arm.untransmitted = arm.deficit;
-        have_handed = false;
-        Eigen::Map<VectorXd>(w_on, dim_).setZero();
-      } else {
-        if (!transmit(arm, cond)) return kIllConditioned;
-        handed_.noalias() = arm.chain * arm.f;
-        have_handed = true;
-        Eigen::Map<VectorXd>(w_on, dim_) = handed_;
-      }
-      Eigen::Map<VectorXd>(w_miss, dim_) = arm.f;
-      const int o = arm.v_off;
-      Eigen::Map<VectorXd>(out_.tau + o, n) = arm.tau;
-      Eigen::Map<VectorXd>(out_.required + o, n) = arm.required;
-      Eigen::Map<VectorXd>(out_.zero_payload + o, n) = own;
-      Eigen::Map<VectorXd>(out_.help + o, n) = arm.help;
-      Eigen::Map<VectorXd>(out_.deficit + o, n) = arm.deficit;
-      Eigen::Map<VectorXd>(out_.untransmitted + o, n) = arm.untransmitted;
-      for (int j = 0; j < n; ++j) out_.saturated[o + j] = saturated_[j];
-      out_.condition[i] = cond;
     }
+    int status = pass(false, with_condition);
+    if (status != kDone) return status;
+    if (squeeze_) {
+      status = squeeze(hold, with_condition);
+      if (status != kDone) return status;
+    }
+    write_outputs();
     return kDone;
   }
 
-  // Benchmark floor: per arm one rnea and one computeFrameJacobian (LOCAL) of its
-  // tool, the same calls the Python floor makes, in a C++ loop. Returns the sum
-  // of the torques' first entries (so the work cannot be optimised away).
-  double floor(InVec q, InVec v, InVec a) {
-    check_sizes(q.shape(0), v.shape(0), a.shape(0));
-    double sink = 0.0;
-    for (ArmKernel &arm : arms_) {
-      arm.q = Eigen::Map<const VectorXd>(q.data() + arm.q_off, arm.nq);
-      arm.v = Eigen::Map<const VectorXd>(v.data() + arm.v_off, arm.nv);
-      arm.a = Eigen::Map<const VectorXd>(a.data() + arm.v_off, arm.nv);
-      const VectorXd &tau = pinocchio::rnea(arm.model, arm.floor_data, arm.q, arm.v, arm.a);
-      pinocchio::computeFrameJacobian(arm.model, arm.floor_data, arm.q, arm.frame_id,
-                                      pinocchio::LOCAL, arm.J6_floor);
-      sink += tau[0] + arm.J6_floor(0, 0);
-    }
-    return sink;
-  }
-
  private:
-  struct Outputs {
-    double *tau = nullptr, *required = nullptr, *zero_payload = nullptr, *help = nullptr,
-           *deficit = nullptr, *wrench_missing = nullptr, *handed_on = nullptr,
-           *untransmitted = nullptr, *condition = nullptr;
-    bool *saturated = nullptr;
-  };
-
   void check_sizes(size_t nq, size_t nv, size_t na) const {
     if (nq != static_cast<size_t>(nq_) || nv != static_cast<size_t>(nv_) ||
         na != static_cast<size_t>(nv_))
       throw std::invalid_argument("state: expected q of " + std::to_string(nq_) +
                                   " values and v, a of " + std::to_string(nv_));
-  }
-
-  void check_state(const InVec &q, const InVec &v, const InVec &q_d, const InVec &v_d,
-                   const InVec &a_d) const {
-    check_sizes(q.shape(0), v.shape(0), a_d.shape(0));
-    check_sizes(q_d.shape(0), v_d.shape(0), v_d.shape(0));
   }
 
   void tool_jacobian(ArmKernel &arm) {
@@ -380,38 +307,104 @@ class Cascade {
     for (int r = 0; r < dim_; ++r) arm.J.row(r) = arm.J6.row(rows_[r]);
   }
 
-  static bool outside(ArmKernel &arm) {
+  // MasterHelperController.cascade: every arm's clip (or projection) and hand-on,
+  // with the squeeze's extra torques if with_extra.
+  int pass(bool with_extra, bool with_condition) {
+    const size_t m = arms_.size();
+    const ArmKernel *prev = nullptr;
+    for (size_t i = 0; i < m; ++i) {
+      ArmKernel &arm = arms_[i];
+      if (prev != nullptr)
+        arm.help.noalias() = arm.J.transpose() * prev->handed;
+      else
+        arm.help.setZero();
+      arm.required = arm.own + arm.help;
+      if (with_extra) arm.required += arm.extra;
+      const bool last = master_only_ || i + 1 == m;
+      arm.cond = kNaN;
+      if (arm.spec.projected && outside(arm)) {
+        arm.projector(arm.J, arm.required, arm.spec, arm.projection);
+        ProjectionResult &p = arm.projection;
+        if (p.kind == ProjectionResult::kRoute) return kProjection;
+        if (p.kind == ProjectionResult::kProjected) {
+          arm.tau = p.tau;
+          arm.deficit = p.deficit;
+          arm.saturated = p.saturated;
+          arm.f = p.f;
+          arm.handed.noalias() = arm.spec.chain * arm.f;
+          arm.untransmitted.setZero();
+          if (with_condition) arm.cond = condition_number(arm);
+          prev = &arm;
+          continue;
+        }
+      }
+      clip(arm);
+      if (with_condition) arm.cond = condition_number(arm);
+      if (last) {
+        arm.f.setZero();
+        arm.handed.setZero();
+        arm.untransmitted = arm.deficit;
+        prev = nullptr;
+      } else {
+        if (!transmit(arm)) return kIllConditioned;
+        arm.handed.noalias() = arm.spec.chain * arm.f;
+        prev = &arm;
+      }
+    }
+    return kDone;
+  }
+
+  void write_outputs() {
+    for (size_t i = 0; i < arms_.size(); ++i) {
+      const ArmKernel &arm = arms_[i];
+      const int o = arm.v_off, n = arm.nv;
+      Eigen::Map<VectorXd>(out_.tau + o, n) = arm.tau;
+      Eigen::Map<VectorXd>(out_.required + o, n) = arm.required;
+      Eigen::Map<VectorXd>(out_.zero_payload + o, n) = arm.own;
+      Eigen::Map<VectorXd>(out_.help + o, n) = arm.help;
+      Eigen::Map<VectorXd>(out_.deficit + o, n) = arm.deficit;
+      Eigen::Map<VectorXd>(out_.untransmitted + o, n) = arm.untransmitted;
+      Eigen::Map<BoolVec>(out_.saturated + o, n) = arm.saturated;
+      Eigen::Map<VectorXd>(out_.wrench_missing + i * dim_, dim_) = arm.f;
+      Eigen::Map<VectorXd>(out_.handed_on + i * dim_, dim_) = arm.handed;
+      Eigen::Map<RowMatrixXd>(out_.jacobian + arm.j_off, dim_, n) = arm.J;
+      out_.condition[i] = arm.cond;
+    }
+  }
+
+  bool outside(ArmKernel &arm) const {
     if (arm.identity_map)
       arm.tmp = arm.required;
     else
-      arm.tmp.noalias() = arm.L * arm.required;
-    return (arm.tmp.array().abs() > arm.limit.array()).any();
+      arm.tmp.noalias() = arm.spec.limit_map * arm.required;
+    return (arm.tmp.array().abs() > arm.spec.limit.array()).any();
   }
 
   // The reference's clip (in the limits' coordinates).
   void clip(ArmKernel &arm) {
     const int n = arm.nv;
-    saturated_.assign(n, false);
-    if (!arm.limited) {
+    const ArmSpec &s = arm.spec;
+    if (!s.limited) {
       arm.tau = arm.required;
       arm.deficit.setZero();
-    } else {
-      if (arm.identity_map)
-        arm.limited_required = arm.required;
-      else
-        arm.limited_required.noalias() = arm.L * arm.required;
-      for (int j = 0; j < n; ++j) {
-        const double x = arm.limited_required[j], lim = arm.limit[j];
-        const double c = std::min(std::max(x, -lim), lim);
-        arm.clipped[j] = c;
-        saturated_[j] = c != x;
-      }
-      if (arm.identity_map)
-        arm.tau = arm.clipped;
-      else
-        arm.tau.noalias() = arm.Linv * arm.clipped;
-      arm.deficit = arm.required - arm.tau;
+      arm.saturated.setConstant(false);
+      return;
     }
+    if (arm.identity_map)
+      arm.limited_required = arm.required;
+    else
+      arm.limited_required.noalias() = s.limit_map * arm.required;
+    for (int j = 0; j < n; ++j) {
+      const double x = arm.limited_required[j], lim = s.limit[j];
+      const double c = std::min(std::max(x, -lim), lim);
+      arm.clipped[j] = c;
+      arm.saturated[j] = c != x;
+    }
+    if (arm.identity_map)
+      arm.tau = arm.clipped;
+    else
+      arm.tau.noalias() = s.limit_map_inv * arm.clipped;
+    arm.deficit = arm.required - arm.tau;
   }
 
   // cond_2 of the task Jacobian: from the Gram matrix's eigenvalues where that is
@@ -437,48 +430,183 @@ class Cascade {
     return last > 0.0 ? s[0] / last : std::numeric_limits<double>::infinity();
   }
 
+  // |J|_F |J^-1|_F >= cond_2 (J^-1 from the LU just computed; cheaper than an
+  // exact cond); if above the limit, the exact cond decides. arm.cond is NaN if
+  // not computed yet, and updated if computed here.
+  bool lu_accurate(ArmKernel &arm, const MatrixXd &J, double limit) {
+    if (arm.cond <= limit) return true;
+    if (!std::isnan(arm.cond)) return false;
+    arm.inverse = arm.lu.inverse();
+    if (J.norm() * arm.inverse.norm() <= limit) return true;
+    arm.cond = condition_number(arm);
+    return arm.cond <= limit;
+  }
+
   // The reference's transmit(J, deficit, max_condition), where it is well posed:
-  // f with J^T f = deficit for a square J with cond(J) <= min(1e4, max_condition),
-  // by an LU solve (the reference's SVD least squares gives the same to
-  // ~eps cond). cond: cond(J), or NaN if not computed yet; updated if computed.
-  // Returns false where the reference's result is not reproducible to round-off
-  // by another algorithm (a damped or rank-deficient hand-on: its result moves
-  // with the SVD's own round-off, ~eps cond^2) or needs a non-square least
-  // squares: the caller hands that step to the reference.
-  bool transmit(ArmKernel &arm, double &cond) {
+  // f with J^T f = deficit, for a square J with cond(J) <= min(1e4, max_condition)
+  // by an LU solve, for a non-square one with cond(J) <= min(1e2, max_condition) by
+  // the SVD least squares the reference uses (either gives the reference's f to
+  // ~eps cond^2 <= 2e-12 relative). Returns false where the reference's result is
+  // not reproducible to round-off by another algorithm (a damped or
+  // rank-deficient hand-on: its result moves with the SVD's own round-off,
+  // ~eps cond^2): the caller hands that step to the reference.
+  bool transmit(ArmKernel &arm) {
     const int n = arm.nv;
     if ((arm.deficit.array() == 0.0).all()) {  // nothing to pass on: f = 0 exactly
       arm.f.setZero();
       arm.untransmitted.setZero();
       return true;
     }
-    const double lu_limit = std::min(kLuCondition, max_condition_);
-    if (n != dim_ || cond > lu_limit) return false;
-    arm.lu.compute(arm.J.transpose());
-    if (!(cond <= lu_limit)) {
-      // cond not computed: the Frobenius bound |J|_F |J^-1|_F >= cond_2 (J^-1 from
-      // the LU just computed; cheaper than LU's rcond estimate). Within the limit,
-      // the reference would not damp and the LU solve is accurate; otherwise the
-      // exact cond decides.
-      arm.inverse = arm.lu.inverse();
-      if (!(arm.J.norm() * arm.inverse.norm() <= lu_limit)) {
-        cond = condition_number(arm);
-        if (!(cond <= lu_limit)) return false;
-      }
+    if (n != dim_) {
+      const double limit = std::min(kGramCondition, max_condition_);
+      if (std::isnan(arm.cond)) arm.cond = condition_number(arm);
+      if (!(arm.cond <= limit)) return false;
+      Eigen::JacobiSVD<MatrixXd> svd(arm.J, Eigen::ComputeThinU | Eigen::ComputeThinV);
+      const VectorXd &s = svd.singularValues();
+      arm.f = svd.matrixU() * ((svd.matrixV().transpose() * arm.deficit).array() / s.array())
+                                  .matrix();
+    } else {
+      arm.lu.compute(arm.J.transpose());
+      if (!lu_accurate(arm, arm.J, std::min(kLuCondition, max_condition_))) return false;
+      arm.f = arm.lu.solve(arm.deficit);
     }
-    arm.f = arm.lu.solve(arm.deficit);
     arm.untransmitted = arm.deficit;
     arm.untransmitted.noalias() -= arm.J.transpose() * arm.f;
     return true;
   }
 
+  // ----------------------------------------------------------- the squeeze
+  // Allocator.apply_squeeze around the plain pass just made: the squeeze's
+  // wrenches (Allocator.squeeze_wrenches), the pass again with J_held^T s_i added,
+  // and the tension realized (Allocator.realized_squeeze).
+  int squeeze(double hold, bool with_condition) {
+    const int m = static_cast<int>(arms_.size());
+    for (ArmKernel &arm : arms_) {
+      arm.required_plain = arm.required;
+      arm.tau_plain = arm.tau;
+      arm.saturated_plain = arm.saturated;
+      if (hold != 0.0) {  // J + J̇ h/2: the tool Jacobian at the hold's middle
+        pinocchio::computeJointJacobiansTimeVariation(arm.model, arm.rate_data, arm.q, arm.v);
+        pinocchio::getFrameJacobianTimeVariation(arm.model, arm.rate_data, arm.frame_id,
+                                                 pinocchio::LOCAL, arm.dJ6);
+        const double h = 0.5 * hold;
+        for (int r = 0; r < dim_; ++r) arm.J_held.row(r) = arm.J.row(r) + h * arm.dJ6.row(rows_[r]);
+      } else {
+        arm.J_held = arm.J;
+      }
+    }
+    RowMatrixXd S = F_;
+    if (E_.rows() > 0) {
+      const int status = squeeze_wrenches(S);
+      if (status != kDone) return status;
+    }
+    for (int i = 0; i < m; ++i) {
+      ArmKernel &arm = arms_[i];
+      arm.extra.noalias() = arm.J_held.transpose() * S.row(i).transpose();
+    }
+    int status = pass(true, with_condition);
+    if (status != kDone) return status;
+    // Realized: dF_i = lstsq(J_held_i^T, tau_i - tau_plain_i); tensions = T dF.
+    VectorXd dF(m * dim_);
+    for (int i = 0; i < m; ++i) {
+      ArmKernel &arm = arms_[i];
+      arm.tmp = arm.tau - arm.tau_plain;
+      auto out = dF.segment(i * dim_, dim_);
+      if (arm.nv == dim_) {
+        arm.lu.compute(arm.J_held.transpose());
+        arm.inverse = arm.lu.inverse();
+        if (!(arm.J_held.norm() * arm.inverse.norm() <= kLuCondition)) return kSqueeze;
+        out = arm.lu.solve(arm.tmp);
+      } else {
+        Eigen::JacobiSVD<MatrixXd> svd(arm.J_held.transpose(),
+                                       Eigen::ComputeThinU | Eigen::ComputeThinV);
+        if (!(cond_from(svd.singularValues()) <= kGramCondition)) return kSqueeze;
+        out = svd.solve(arm.tmp);
+      }
+    }
+    Eigen::Map<VectorXd>(out_.squeeze, T_.rows()) = T_ * dF;
+    return kDone;
+  }
+
+  // Allocator.squeeze_wrenches: S = F, or F + sum_k z_k E_k with the least |z|
+  // keeping the squeeze off the plain pass's clipped coordinates and within the
+  // others' limits.
+  int squeeze_wrenches(RowMatrixXd &S) {
+    const int m = static_cast<int>(arms_.size()), n_free = static_cast<int>(E_.rows());
+    std::vector<MatrixXd> eq_A, in_A;
+    std::vector<VectorXd> eq_b, lo, hi;
+    int n_eq = 0, n_in = 0;
+    bool fits = true;
+    for (int i = 0; i < m; ++i) {
+      ArmKernel &arm = arms_[i];
+      const ArmSpec &s = arm.spec;
+      if (!s.limited) continue;
+      const int n = arm.nv;
+      const MatrixXd A = s.limit_map * arm.J_held.transpose();  // (nv, dim)
+      const VectorXd base = s.limit_map * arm.required_plain;
+      const VectorXd lim = s.limit * (1.0 - margin_);
+      const MatrixXd Ei = E_.middleCols(i * dim_, dim_);           // (n_free, dim)
+      const MatrixXd Az = A * Ei.transpose();                       // (nv, n_free)
+      const VectorXd AF = A * F_.row(i).transpose();                // (nv,)
+      const int n_sat = static_cast<int>(arm.saturated_plain.count());
+      if (n_sat > 0) {
+        MatrixXd rows(n_sat, n_free);
+        VectorXd rhs(n_sat);
+        for (int j = 0, k = 0; j < n; ++j)
+          if (arm.saturated_plain[j]) {
+            rows.row(k) = Az.row(j);
+            rhs[k++] = -AF[j];
+          }
+        eq_A.push_back(rows);
+        eq_b.push_back(rhs);
+        n_eq += n_sat;
+        fits = false;
+      }
+      if (n_sat < n) {
+        MatrixXd rows(n - n_sat, n_free);
+        VectorXd l(n - n_sat), u(n - n_sat);
+        for (int j = 0, k = 0; j < n; ++j)
+          if (!arm.saturated_plain[j]) {
+            rows.row(k) = Az.row(j);
+            l[k] = -lim[j] - base[j] - AF[j];
+            u[k++] = lim[j] - base[j] - AF[j];
+          }
+        in_A.push_back(rows);
+        lo.push_back(l);
+        hi.push_back(u);
+        n_in += n - n_sat;
+        fits = fits && (l.array() <= 0.0).all() && (u.array() >= 0.0).all();
+      }
+    }
+    if (fits) return kDone;
+    MatrixXd A(n_eq, n_free), C(n_in, n_free);
+    VectorXd b(n_eq), l(n_in), u(n_in);
+    for (size_t k = 0, r = 0; k < eq_A.size(); r += eq_A[k].rows(), ++k) {
+      A.middleRows(r, eq_A[k].rows()) = eq_A[k];
+      b.segment(r, eq_b[k].size()) = eq_b[k];
+    }
+    for (size_t k = 0, r = 0; k < in_A.size(); r += in_A[k].rows(), ++k) {
+      C.middleRows(r, in_A[k].rows()) = in_A[k];
+      l.segment(r, lo[k].size()) = lo[k];
+      u.segment(r, hi[k].size()) = hi[k];
+    }
+    VectorXd z;
+    const double scale = std::max(1.0, F_.cwiseAbs().maxCoeff());
+    if (least_z(A, b, C, l, u, scale, accuracy_, z) != 0) return kSqueeze;
+    for (int k = 0; k < n_free; ++k)
+      S += z[k] * Eigen::Map<const RowMatrixXd>(E_.row(k).data(), m, dim_);
+    return kDone;
+  }
+
   std::vector<ArmKernel> arms_;
   std::vector<int> rows_;
-  std::vector<bool> saturated_;
-  int dim_ = 6, nq_ = 0, nv_ = 0;
+  int dim_ = 6, nq_ = 0, nv_ = 0, nj_ = 0;
   double max_condition_;
   bool master_only_;
-  VectorXd handed_;
+  bool squeeze_ = false;
+  RowMatrixXd F_, E_, T_;
+  double margin_ = 0.0, accuracy_ = 0.0;
+  size_t squeeze_size_ = 0;
   Outputs out_;
   std::vector<nb::object> owners_;
   bool bound_ = false;
@@ -532,50 +660,71 @@ void substeps(nb::handle model_h, nb::handle data_h, nb::handle constraints_h,
 
 }  // namespace
 
-NB_MODULE(_cascade, mod) {
-  mod.doc() =
-      "The master-helper cascade in one compiled call per control step, and the closed "
-      "chain's sub-step loop, on Pinocchio's C++ library (see masterhelper.compiled).";
-  mod.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
+void register_cascade(nb::module_ &mod) {
   mod.attr("GRAM_CONDITION") = kGramCondition;
   mod.attr("LU_CONDITION") = kLuCondition;
   mod.attr("DONE") = int(kDone);
   mod.attr("PROJECTION") = int(kProjection);
   mod.attr("ILL_CONDITIONED") = int(kIllConditioned);
+  mod.attr("SQUEEZE") = int(kSqueeze);
+
+  nb::class_<ArmSpec>(mod, "ArmSpec",
+                      "One arm of the cascade (see masterhelper.control.compiled.arm_spec).")
+      .def(nb::init<>())
+      .def_rw("model", &ArmSpec::model, "pin.Model (the master's with the payload)")
+      .def_rw("tool_frame", &ArmSpec::tool_frame, "tool frame id")
+      .def_rw("kp", &ArmSpec::kp)
+      .def_rw("kd", &ArmSpec::kd)
+      .def_rw("limited", &ArmSpec::limited)
+      .def_rw("limit", &ArmSpec::limit, "(nv,), inf where unlimited")
+      .def_rw("limit_map", &ArmSpec::limit_map)
+      .def_rw("limit_map_inv", &ArmSpec::limit_map_inv)
+      .def_rw("projected", &ArmSpec::projected)
+      .def_rw("chain", &ArmSpec::chain, "(dim, dim) link to the next arm; (0, 0) for the last");
 
   nb::class_<Cascade>(mod, "Cascade",
                       "The team's cascade, taken once; step() runs one control step.")
-      .def(nb::init<std::vector<nb::object>, std::vector<int64_t>, InIndex, std::vector<InMatrix>,
-                    std::vector<double>, std::vector<double>, std::vector<InVec>,
-                    std::vector<bool>, std::vector<InMatrix>, std::vector<InMatrix>,
-                    std::vector<bool>, double, bool>(),
-           nb::arg("models"), nb::arg("tool_frames"), nb::arg("rows"), nb::arg("chain"),
-           nb::arg("kp"), nb::arg("kd"), nb::arg("limits"), nb::arg("limited"),
-           nb::arg("limit_maps"), nb::arg("limit_maps_inv"), nb::arg("projected"),
-           nb::arg("max_condition"), nb::arg("master_only"))
+      .def(nb::init<const std::vector<ArmSpec> &, InIndex, double, bool>(), nb::arg("arms"),
+           nb::arg("rows"), nb::arg("max_condition"), nb::arg("master_only"))
       .def_prop_ro("nq", &Cascade::nq)
       .def_prop_ro("nv", &Cascade::nv)
       .def_prop_ro("m", &Cascade::m)
       .def_prop_ro("dim", &Cascade::dim)
+      .def_prop_ro("jacobian_size", &Cascade::jacobian_size)
+      .def_prop_ro("squeezing", &Cascade::squeezing)
       .def("set_outputs", &Cascade::set_outputs, nb::arg("tau").noconvert(),
            nb::arg("required").noconvert(), nb::arg("zero_payload").noconvert(),
            nb::arg("help").noconvert(), nb::arg("deficit").noconvert(),
            nb::arg("saturated").noconvert(), nb::arg("wrench_missing").noconvert(),
            nb::arg("handed_on").noconvert(), nb::arg("untransmitted").noconvert(),
-           nb::arg("condition").noconvert(),
+           nb::arg("condition").noconvert(), nb::arg("jacobian").noconvert(),
+           nb::arg("squeeze").noconvert(),
            "Bind the flat output arrays that step() writes (kept alive by the kernel).")
+      .def("set_squeeze", &Cascade::set_squeeze, nb::arg("F"), nb::arg("E"), nb::arg("T"),
+           nb::arg("margin"), nb::arg("accuracy"),
+           "Command a squeeze (see Allocator.set_squeeze).")
+      .def("clear_squeeze", &Cascade::clear_squeeze)
       .def("step", &Cascade::step, nb::arg("q"), nb::arg("v"), nb::arg("q_d"), nb::arg("v_d"),
-           nb::arg("a_d"), nb::arg("with_condition") = true,
+           nb::arg("a_d"), nb::arg("with_condition") = true, nb::arg("hold") = 0.0,
            "One control step on flat arrays. Returns 0 (done), or why the reference must "
-           "compute it: 1 (a redundant arm's deficit projection), 2 (an ill-conditioned, "
-           "damped or non-square hand-on). with_condition=False leaves NaN for the "
-           "condition numbers it did not need.")
-      .def("floor", &Cascade::floor, nb::arg("q"), nb::arg("v"), nb::arg("a"),
-           "Benchmark floor: rnea + computeFrameJacobian per arm, in a C++ loop.");
+           "compute it: 1 (a degenerate projection QP), 2 (an ill-conditioned or damped "
+           "hand-on), 3 (a squeeze not reproducible to round-off). with_condition=False "
+           "leaves NaN for the condition numbers it did not need.");
+}
 
-  mod.def("substeps", &substeps, nb::arg("model"), nb::arg("data"), nb::arg("constraints"),
-          nb::arg("constraint_datas"), nb::arg("settings"), nb::arg("q"), nb::arg("v"),
-          nb::arg("tau"), nb::arg("dt"), nb::arg("n"), nb::arg("q_out").noconvert(),
-          nb::arg("v_out").noconvert(), nb::arg("lambda_mean").noconvert(),
+}  // namespace mh
+
+NB_MODULE(_cascade, mod) {
+  mod.doc() =
+      "The master-helper cascade in one compiled call per control step, and the closed "
+      "chain's sub-step loop, on Pinocchio's C++ library (see masterhelper.control.compiled).";
+  mod.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
+  mh::register_cascade(mod);
+  mh::register_floor(mod);
+  mod.def("substeps", &mh::substeps, mh::nb::arg("model"), mh::nb::arg("data"),
+          mh::nb::arg("constraints"), mh::nb::arg("constraint_datas"), mh::nb::arg("settings"),
+          mh::nb::arg("q"), mh::nb::arg("v"), mh::nb::arg("tau"), mh::nb::arg("dt"),
+          mh::nb::arg("n"), mh::nb::arg("q_out").noconvert(), mh::nb::arg("v_out").noconvert(),
+          mh::nb::arg("lambda_mean").noconvert(),
           "The closed chain's sub-steps for one control period (see Simulator.run).");
 }

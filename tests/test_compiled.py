@@ -2,15 +2,18 @@
 
 :class:`CompiledCascade` (``masterhelper._cascade``, C++ on Pinocchio's library)
 must compute what :class:`MasterHelperController` (the specification) computes:
-every field of every :class:`ArmStep` and ``Step.unmet``, torque fields to 1e-10
-of the step's largest torque (at least 1 N m), wrench fields to 1e-10 of the
-largest wrench (at least 1), condition numbers to 1e-9 relative, saturation
-flags exactly. Teams: 1-9 UR5s with random limits, the Panda pair with locked
-fingers, the paper's planar pair with absolute-angle limits, master-only;
-states random, on the reference, and at and near singular poses; plus
-Hypothesis cases. The compiled sub-step loop gives the Python loop's
-trajectory to 1e-12, and a simulated run through :class:`CompiledSimulator`
-gives the Python simulator's log.
+every field of every :class:`ArmStep`, ``Step.unmet`` and ``Step.squeeze``, torque
+fields to 1e-10 of the step's largest torque (at least 1 N m), wrench fields to
+1e-10 of the largest wrench (at least 1), condition numbers to 1e-9 relative,
+saturation flags exactly. Teams: 1-9 UR5s with random limits, the Panda pair
+with locked fingers (a redundant master whose deficit is projected), the
+paper's planar pair with absolute-angle limits, master-only, with and without a
+commanded squeeze; states random, on the reference, and at and near singular
+poses; plus Hypothesis cases. A step the kernel routes to the reference is a
+failure unless the test says it means it (``routed=``): a routed step is the
+reference's own. The compiled sub-step loop gives the Python loop's trajectory
+to 1e-12, and a simulated run (the simulator's flat path) gives the log of the
+reference controller's run (its generic path).
 """
 
 from __future__ import annotations
@@ -25,10 +28,13 @@ from hypothesis import strategies as st
 
 from masterhelper.app import scenario
 from masterhelper.app.runner import chain_for, reference_for, simulator_for
+from masterhelper.app.runner import run
+from masterhelper.control.allocator import make_controller
 from masterhelper.control.cascade import MasterHelperController
 from masterhelper.control.compiled import CompiledCascade, FlatStep
 from masterhelper.errors import ShapeError
 from masterhelper.sim import Simulator
+from masterhelper.sim.plants import make_sensor
 
 from conftest import random_team
 
@@ -66,6 +72,11 @@ def assert_same(expected, actual, tol: float = TOL) -> None:
         assert_same_condition(a.condition, e.condition, f"arm {i}")
     for i, (e, a) in enumerate(zip(expected.unmet, actual.unmet)):
         np.testing.assert_allclose(a, e, rtol=0, atol=tol * t_scale, err_msg=f"unmet {i}")
+    assert (actual.squeeze is None) == (expected.squeeze is None)
+    if expected.squeeze is not None:
+        s_scale = max(1.0, float(np.abs(expected.squeeze).max()))
+        np.testing.assert_allclose(actual.squeeze, expected.squeeze, rtol=0, atol=tol * s_scale,
+                                   err_msg="squeeze")
 
 
 def assert_same_condition(actual: float, expected: float, what: str) -> None:
@@ -99,19 +110,35 @@ def ur5_limits(rng: np.random.Generator, m: int):
     return limits
 
 
-def compare(team, states, routed: list | None = None, **kwargs) -> int:
-    """Both controllers on each state; returns how many steps saturated some arm
-    (and appends to ``routed`` why each step was routed to the reference, "" if not)."""
+def pair(team, squeeze=None, hold: float = 0.0, **kwargs):
+    """The reference and the compiled cascade on the same team (and squeeze)."""
     ref, comp = MasterHelperController(team, **kwargs), CompiledCascade(team, **kwargs)
+    if squeeze is not None:
+        for c in (ref, comp):
+            c.set_squeeze(squeeze)
+            c.squeeze_hold = hold
+    return ref, comp
+
+
+def compare(team, states, routed: tuple[str, ...] = (), reasons: list | None = None,
+            squeeze=None, hold: float = 0.0, controllers=None, **kwargs) -> int:
+    """Both controllers on each state; returns how many steps saturated some arm.
+
+    A step routed to the reference fails the test unless its reason is in
+    ``routed`` (the test means it); ``reasons`` collects each step's ("" if compiled).
+    """
+    ref, comp = controllers or pair(team, squeeze, hold, **kwargs)
     saturated = 0
     for state in states:
         expected = ref.compute(*state)
         actual = comp.compute(*state)
+        assert comp.out.compiled or comp.out.routed in routed, \
+            f"step routed to the reference ({comp.out.routed}): compared with itself"
         assert_same(expected, actual)
         assert_within_limits(team, actual)
         saturated += expected.saturated
-        if routed is not None:
-            routed.append(comp.out.routed)
+        if reasons is not None:
+            reasons.append(comp.out.routed)
     return saturated
 
 
@@ -123,7 +150,12 @@ def test_random_ur5_teams(m, allocator):
     team = random_team(rng, m, limits=ur5_limits(rng, m), mass=rng.uniform(2.0, 40.0))
     kp, kd = rng.uniform(0.0, 200.0, m), rng.uniform(0.0, 40.0, m)
     states = [random_state(rng, team, scale) for scale in (0.0, 0.5, 2.0) for _ in range(5)]
-    saturated = compare(team, states, kp=kp, kd=kd, allocator=allocator)
+    # Configurations anywhere: now and then a saturated arm near a singularity
+    # hands on (cond > 1e4), a step the reference computes; most are compiled.
+    reasons = []
+    saturated = compare(team, states, routed=("ill-conditioned",), reasons=reasons, kp=kp,
+                        kd=kd, allocator=allocator)
+    assert reasons.count("") >= 0.8 * len(reasons), reasons
     if m > 1:
         assert saturated > 0  # the cases exercise the clip and hand-on
 
@@ -142,9 +174,9 @@ def test_near_singular_ur5_poses(offset, joint):
         for qi in q[:2]:
             qi[joint] = offset
         states.append((q, v, q_d, v_d, a_d))
-    compare(team, states)
+    compare(team, states, routed=("ill-conditioned",))
     # A low max_condition makes the reference damp well-conditioned arms too.
-    compare(team, states, max_condition=5.0)
+    compare(team, states, routed=("ill-conditioned",), max_condition=5.0)
 
 
 def test_ill_conditioned_hand_ons_are_routed_and_the_rest_compiled():
@@ -198,18 +230,77 @@ def test_panda_pair_master_only(panda):
     assert compare(panda.team, states, allocator="master-only") > 0
 
 
-def test_panda_pair_master_helper_routes_projections_to_the_reference(panda):
+class Counting:
+    """A reference projector that counts the projections it made."""
+
+    def __init__(self, projector):
+        self.projector, self.made = projector, 0
+
+    def __call__(self, J, required):
+        out = self.projector(J, required)
+        self.made += out is not None
+        return out
+
+
+def test_panda_pair_master_helper_projects_compiled(panda):
     """The Panda master is redundant and limited: where it leaves its limits its
-    deficit is projected (a QP), which the compiled step hands to the reference."""
+    deficit is projected (a QP), in the compiled step too."""
     rng = np.random.default_rng(12)
     team = panda.team
-    ref, comp = MasterHelperController(team), CompiledCascade(team)
-    compiled = []
-    for state in reference_states(panda, rng) + [random_state(rng, team, 2.0)
-                                                 for _ in range(6)]:
-        assert_same(ref.compute(*state), comp.compute(*state))
-        compiled.append(comp.out.compiled)
-    assert any(compiled) and not all(compiled)
+    ref, comp = pair(team)
+    ref.projectors[0] = counting = Counting(ref.projectors[0])
+    states = reference_states(panda, rng) + [random_state(rng, team, 2.0) for _ in range(6)]
+    compare(team, states, controllers=(ref, comp))
+    assert counting.made >= 3
+
+
+# ------------------------------------------------------------ squeeze
+class CountingSqueeze:
+    """Counts the reference's squeeze wrenches that needed internal moments (a QP)."""
+
+    def __init__(self, ctrl):
+        self.ctrl, self.inner, self.qp = ctrl, ctrl.squeeze_wrenches, 0
+        ctrl.squeeze_wrenches = self
+
+    def __call__(self, J, plain=None):
+        S = self.inner(J, plain)
+        self.qp += not np.array_equal(S, self.ctrl._squeeze_F)
+        return S
+
+
+@pytest.mark.parametrize("name, squeeze", [("ur5_pair_box", -20.0), ("paper_planar", -50.0),
+                                           ("panda_pair", -20.0)])
+@pytest.mark.parametrize("hold", [0.0, 1e-3])
+def test_squeezed_steps_are_compiled(name, squeeze, hold):
+    """With a commanded squeeze, every output (the realized tension included) is the
+    reference's, through the squeeze's QP (internal moments around the clipped
+    coordinates) and the Jacobians predicted over the hold."""
+    sc = scenario.load(ROOT / "scenarios" / f"{name}.toml")
+    rng = np.random.default_rng(31)
+    ref, comp = pair(sc.team, squeeze, hold)
+    counting = CountingSqueeze(ref)
+    states = reference_states(sc, rng, count=10)
+    assert compare(sc.team, states, controllers=(ref, comp)) > 0
+    assert counting.qp > 0  # the QP path, not only the pure member forces
+    assert comp.out.squeezed
+
+
+def test_squeeze_beyond_the_limits_is_compiled(ur5_pair):
+    """A squeeze no internal moments can keep clear of the limits: the pure member
+    forces, clipped and handed on, as the reference does."""
+    rng = np.random.default_rng(32)
+    compare(ur5_pair.team, reference_states(ur5_pair, rng, count=6), squeeze=-550.0, hold=1e-3)
+
+
+def test_make_controller_chooses_the_compiled_variant(ur5_pair):
+    team = ur5_pair.team
+    assert type(make_controller(team, "master-helper")) is CompiledCascade
+    assert make_controller(team, "master-only").mode == "master-only"
+    assert type(make_controller(team, "master-only")) is CompiledCascade
+    assert type(make_controller(team, "master-helper", reference=True)) is \
+        MasterHelperController
+    squeezed = make_controller(team, "master-helper", squeeze_N=-20.0, squeeze_hold=1e-3)
+    assert type(squeezed) is CompiledCascade and squeezed.squeeze_hold == 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -238,8 +329,12 @@ def test_hypothesis_ur5_teams(m, seed, allocator, scale, singular):
     if singular is not None:
         for qi in state[0]:
             qi[rng.choice([2, 4])] = singular
-    compare(team, [state], kp=rng.uniform(0, 200, m), kd=rng.uniform(0, 40, m),
-            allocator=allocator)
+    reasons = []
+    compare(team, [state], routed=("ill-conditioned",), reasons=reasons,
+            kp=rng.uniform(0, 200, m), kd=rng.uniform(0, 40, m), allocator=allocator)
+    if singular is None or singular >= 1e-2:  # cond <~ 1e3 near the pose
+        assert reasons == [""] or any(a.condition > 1e3 for a in
+                                      MasterHelperController(team).compute(*state).arms)
 
 
 # ----------------------------------------------------- flat entry point
@@ -306,17 +401,22 @@ def test_compiled_substeps_equal_the_python_loop(name):
             chains[0].constraint_residuals(), rel=1e-9, abs=1e-15)
 
 
-@pytest.mark.parametrize("name, tol", [
-    ("ur5_pair_box", 1e-12),
+@pytest.mark.parametrize("name, tol, overrides", [
+    ("ur5_pair_box", 1e-12, {}),
     # The planar chain's constraint solve is regularised (mu = 1e-9: the
     # out-of-plane constraint rows are zero), which amplifies round-off in the
     # torques into the motion: 1e-13 N m gives ~1e-11 rad and ~3e-9 rad/s in 0.2 s.
-    ("paper_planar", 1e-8)])
-def test_compiled_run_gives_the_python_run(name, tol):
-    """The first 0.2 s: the default run (compiled cascade, compiled sub-steps) equals
-    the run of the reference controller on the Python sub-step loop, to round-off
-    (as amplified by the plant)."""
-    sc = scenario.load(ROOT / "scenarios" / f"{name}.toml")
+    ("paper_planar", 1e-8, {}),
+    # A squeeze (its QP in the kernel), and a noisy, delayed sensor with friction.
+    ("ur5_pair_box", 1e-10, {"control.squeeze_N": -20.0}),
+    ("ur5_pair_box", 1e-12, {"plant.noise_q": 1e-4, "plant.noise_v": 1e-3,
+                             "plant.delay_steps": 2, "plant.friction_viscous": 0.5})])
+def test_compiled_run_gives_the_python_run(name, tol, overrides):
+    """The first 0.2 s: the default run (compiled cascade on the simulator's flat
+    path, compiled sub-steps) equals the run of the reference controller (the
+    simulator's generic path) on the Python sub-step loop, to round-off (as
+    amplified by the plant); every step compiled."""
+    sc = scenario.load(ROOT / "scenarios" / f"{name}.toml", overrides)
     ref = reference_for(sc)
     cut = 201
     ref.times, ref.object_poses = ref.times[:cut], ref.object_poses[:cut]
@@ -324,17 +424,42 @@ def test_compiled_run_gives_the_python_run(name, tol):
     sim = simulator_for(sc)
     assert isinstance(sim.controller, CompiledCascade) and sim.plant.compiled
     log = sim.run(ref)
+    assert log.compiled == {"steps": cut - 1, "routed": 0, "routed_reasons": {}}
     python_chain = chain_for(sc)
     python_chain.compiled = False
-    reference = Simulator(python_chain, MasterHelperController(sc.team, sc.kp, sc.kd,
-                                                               allocator=sc.allocator),
-                          sc.control_dt, sc.sim_dt, max_residual=sc.max_residual).run(ref)
+    python_chain.friction = sim.plant.friction
+    controller = MasterHelperController(sc.team, sc.kp, sc.kd, allocator=sc.allocator)
+    if sc.squeeze_N is not None:
+        controller.set_squeeze(sc.squeeze_N)
+        controller.squeeze_hold = sc.control_dt
+    reference = Simulator(python_chain, controller, sc.control_dt, sc.sim_dt,
+                          max_residual=sc.max_residual,
+                          sensor=make_sensor(sc.team, sc.plant)).run(ref)
     assert log.complete and reference.complete and len(log.t) == len(reference.t) == cut - 1
+    assert reference.compiled is None
     for i in range(sc.team.m):
-        for name_ in ("q", "v", "tau"):
+        for name_ in ("q", "v", "tau", "required", "deficit", "applied", "tau_limited"):
             x, y = getattr(log, name_)[i], getattr(reference, name_)[i]
-            scale = 1.0 if name_ != "tau" else np.abs(y).max()
+            scale = 1.0 if name_ in ("q", "v") else np.abs(y).max()
             np.testing.assert_allclose(x, y, rtol=0, atol=tol * max(scale, np.abs(y).max()),
                                        err_msg=f"{name_}[{i}]")
-    np.testing.assert_allclose(log.position_error, reference.position_error, rtol=0, atol=tol)
+        np.testing.assert_array_equal(log.saturated[i], reference.saturated[i])
+    # The plant's mean constraint wrenches amplify round-off the most (the planar
+    # chain's regularised solve: ~1e-7 of them in 0.2 s).
+    for name_, factor in (("position_error", 1), ("unmet", 1), ("squeeze", 1),
+                          ("wrenches", 1e3)):
+        x, y = getattr(log, name_), getattr(reference, name_)
+        np.testing.assert_allclose(x, y, rtol=0, atol=factor * tol * max(1.0, np.abs(y).max()),
+                                   err_msg=name_)
     assert any(s.any() for s in log.saturated)  # the master saturates
+    if sc.squeeze_N is not None:
+        assert np.abs(log.squeeze).max() > 1.0
+
+
+def test_run_summary_counts_the_compiled_steps(tmp_path):
+    sc = scenario.load(ROOT / "scenarios" / "ur5_pair_box.toml", {"simulation.duration": 0.05})
+    result = run(sc, tmp_path / "out", plots=False, replay=False)
+    assert result.summary["compiled"] == {"steps": len(result.log.t), "routed": 0,
+                                          "routed_reasons": {}}
+    qp = run(sc, tmp_path / "qp", allocator="qp", plots=False, replay=False)
+    assert "compiled" not in qp.summary

@@ -236,6 +236,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                         wall_time_s=wall, squeeze_N=scenario.squeeze_N)
     if not log.complete:
         summary["stop_reason"] = log.stop_reason
+    if log.compiled is not None:  # steps of the compiled cascade, and those it routed
+        summary["compiled"] = log.compiled
     summary.update(model_summary(scenario, allocator, sim))
     if order_search is not None:
         summary["order"] = order_search.as_json()

@@ -2,7 +2,8 @@
 
 Importing this package registers the built-in allocators, in this order:
 master-helper, master-only (:mod:`.cascade`), pseudo-inverse, erhart-hirche
-(:mod:`.baselines`), qp (:mod:`.qp`).
+(:mod:`.baselines`), qp (:mod:`.qp`); and the compiled variant of the first two
+(:mod:`.compiled`), which ``make_controller`` returns for them.
 """
 
 from .allocator import (
@@ -16,13 +17,14 @@ from .allocator import (
 )
 from .baselines import BaselineController, ErhartHircheController, PseudoInverseController
 from .cascade import MasterHelperController, MasterOnlyController, clip, transmit
+from .compiled import CompiledCascade
 from .feedback import Feedback
 from .qp import QPController
 from .state import ReferenceSample, TeamState
 from .step import ArmStep, Step
 
 __all__ = [
-    "REGISTRY", "Allocator", "ArmStep", "BaselineController", "ErhartHircheController",
+    "REGISTRY", "Allocator", "ArmStep", "BaselineController", "CompiledCascade", "ErhartHircheController",
     "Feedback", "MasterHelperController", "MasterOnlyController", "Option",
     "PseudoInverseController", "QPController", "ReferenceSample", "Step", "TeamState",
     "allocator_class", "allocator_names", "clip", "make_controller", "register_allocator",

@@ -42,6 +42,7 @@ from ..errors import InvalidValue, close_matches
 from ..model.linkage import VirtualLinkage, check_squeeze
 from ..model.team import Team
 from .feedback import Feedback
+from .kkt import ACTIVE_TOLERANCE, polish
 from .state import ReferenceSample, TeamState
 from .step import Step
 
@@ -349,12 +350,35 @@ def check_options(name: str, options: dict) -> None:
                                "this allocator takes no options")
 
 
+#: Compiled variants by allocator name: ``factory(name, team, kp, kd, feedback=...,
+#: **options)`` returning the variant, or None where it does not implement the
+#: request (:func:`register_compiled`).
+COMPILED: dict[str, Callable[..., Allocator | None]] = {}
+
+
+def register_compiled(*names: str):
+    """Decorator: ``factory`` builds the compiled variant of the allocators ``names``,
+    equal to each one's reference to 1e-10, which :func:`make_controller` returns
+    unless asked for the reference (option ``reference = true``)."""
+    def register(factory: Callable[..., Allocator | None]):
+        for name in names:
+            allocator_class(name)  # a registered allocator
+            if name in COMPILED:
+                raise InvalidValue("compiled variant", name, "already registered")
+            COMPILED[name] = factory
+        return factory
+
+    return register
+
+
 def make_controller(team: Team, allocator: str = "master-helper",
                     kp: float | Sequence[float] = 100.0, kd: float | Sequence[float] = 20.0,
                     *, feedback: Feedback | None = None, squeeze_N=None,
                     squeeze_hold: float = 0.0,
                     **options) -> Allocator:
-    """The registered allocator ``allocator`` for the team.
+    """The registered allocator ``allocator`` for the team: its compiled variant
+    (:func:`register_compiled`) where there is one that implements the request,
+    else the allocator's own class.
 
     Args:
         team: The team.
@@ -365,14 +389,23 @@ def make_controller(team: Team, allocator: str = "master-helper",
         squeeze_N: The commanded squeeze (:meth:`Allocator.set_squeeze`), or None.
         squeeze_hold: How long its torques are held [s] (the control period), see
             :attr:`Allocator.squeeze_hold`.
-        **options: The allocator's options (its :attr:`Allocator.OPTIONS`).
+        **options: The allocator's options (its :attr:`Allocator.OPTIONS`);
+            ``reference = True`` (where the allocator declares it) asks for its own
+            class, never the compiled variant.
 
     Raises:
         InvalidValue: unknown allocator or option, or a bad option value or squeeze.
     """
     cls = allocator_class(allocator)
     check_options(allocator, options)
-    ctrl = cls.create(team, kp, kd, feedback=feedback, **options)
+    reference = options.pop("reference", False)
+    if not isinstance(reference, bool):
+        raise InvalidValue("reference", reference, "expected true or false")
+    ctrl = None
+    if not reference and allocator in COMPILED:
+        ctrl = COMPILED[allocator](allocator, team, kp, kd, feedback=feedback, **options)
+    if ctrl is None:
+        ctrl = cls.create(team, kp, kd, feedback=feedback, **options)
     if squeeze_N is not None:
         ctrl.set_squeeze(squeeze_N)
         ctrl.squeeze_hold = float(squeeze_hold)
@@ -409,6 +442,17 @@ def _solve_qp(H, g, A, b, C, l, u) -> np.ndarray | None:  # noqa: E741
     if qp.results.info.status != proxqp.QPSolverOutput.PROXQP_SOLVED or \
             not np.all(np.isfinite(z)):
         return None
+    # Polished on the active set found: the solution to round-off (unique, H = I),
+    # which the compiled step reproduces; the solver's point if the polish fails.
+    if C.size:
+        Cz, tol_act = C @ z, ACTIVE_TOLERANCE * (1 + np.abs(u - l))
+        at_lo, at_hi = np.abs(Cz - l) < tol_act, np.abs(Cz - u) < tol_act
+    else:
+        at_lo = at_hi = np.zeros(0, bool)
+    polished = polish(H, g, A if A.size else None, b if A.size else None,
+                      C if C.size else None, l, u, at_hi & ~at_lo, at_lo)
+    if polished is not None:
+        z = polished
     tol = 10 * SQUEEZE_QP_ACCURACY * max(1.0, float(np.abs(z).max()))
     if A.size and np.abs(A @ z - b).max() > tol:
         return None

@@ -132,7 +132,7 @@ class MasterHelperController(Allocator):
         "max_condition": Option(DEFAULT_MAX_CONDITION,
                                 "tool-Jacobian condition number above which hand-on is damped"),
         "reference": Option(False, "use the plain reference implementation, never the "
-                            "batched one"),
+                            "compiled one"),
     }
 
     def __init__(self, team: Team, kp: float | Sequence[float] = 100.0,
@@ -164,16 +164,13 @@ class MasterHelperController(Allocator):
     @classmethod
     def create(cls, team, kp=100.0, kd=20.0, *, feedback=None, reference: bool = False,
                **options):
-        """The compiled cascade (:mod:`~masterhelper.control.compiled`, equal to this one
-        to 1e-10), or this one with ``reference=True`` or a feedback other than PD
-        (sliding: the kernel implements PD only)."""
+        """This reference implementation. ``reference`` (the option) is the factory's:
+        :func:`~masterhelper.control.allocator.make_controller` returns the compiled
+        variant (:mod:`~masterhelper.control.compiled`, equal to this one to 1e-10)
+        unless it is True."""
         if not isinstance(reference, bool):
             raise InvalidValue("reference", reference, "expected true or false")
-        if reference or (feedback is not None and type(feedback) is not Feedback):
-            return cls(team, kp, kd, cls.name, feedback=feedback, **options)
-        from .compiled import CompiledCascade
-
-        return CompiledCascade(team, kp, kd, cls.name, feedback=feedback, **options)
+        return cls(team, kp, kd, cls.name, feedback=feedback, **options)
 
     def own_torque(self, i: int, state: TeamState, a_i: np.ndarray) -> np.ndarray:
         """Arm i's computed torque at ``a_i``: the master's with the payload (Eq. 22),

@@ -4,51 +4,52 @@
 :class:`masterhelper.control.cascade.MasterHelperController` (the readable reference,
 the specification) computes, to round-off, in one call into
 ``masterhelper._cascade``, a C++17 extension on Pinocchio's C++ library (the
-``pin`` wheel's own libpinocchio). The team is taken once: the arms'
-``pin.Model`` objects as built in Python (the master's with the payload,
-``Team.augmented_model(0)``), tool frame ids, task rows, the force chain's dual
-action matrices, gains, limits and limit maps. Each step then runs, for every
-arm in cascade order: feedback (``pin::difference`` for ``q ⊖ q_d``), rnea, the
-LOCAL tool Jacobian (from the joint placements rnea has just computed, the
-arithmetic of ``computeFrameJacobian``), the clip in the limits' coordinates,
-the hand-on (``transmit``: an LU solve of ``J^T f = deficit``, for a square ``J``
-with cond(J) <= 1e4 and <= ``max_condition``), and writes every output into
-preallocated flat arrays (:class:`FlatStep`).
+``pin`` wheel's own libpinocchio; ``src/README.md`` maps each C++ function to the
+Python function that specifies it). The team is taken once, one
+``_cascade.ArmSpec`` per arm (:func:`arm_spec`: its ``pin.Model`` as built in
+Python, the master's with the payload, its tool frame, gains, limits, limit
+maps, whether its deficit is projected, and the force chain's link to the next
+arm). Each step then runs, for every arm in cascade order: feedback
+(``pin::difference`` for ``q ⊖ q_d``), rnea, the LOCAL tool Jacobian (from the
+joint placements rnea has just computed, the arithmetic of
+``computeFrameJacobian``), the clip in the limits' coordinates, or for a
+redundant limited arm the deficit projection (a PROX-QP through proxsuite's C++
+headers, polished on its active set as :func:`masterhelper.control.kkt.polish`
+does), the hand-on (``transmit``), and with a commanded squeeze
+(:meth:`Allocator.set_squeeze`) the squeeze's second pass (its internal moments
+from the same small PROX-QP and polish as the reference's, the Jacobians
+predicted over the hold with Pinocchio's Jacobian time variation), and writes
+every output into preallocated flat arrays (:class:`FlatStep`).
 
 Two entry points:
 
-* :meth:`CompiledCascade.compute` returns the reference's
-  :class:`~masterhelper.control.step.Step` (its ArmSteps are views into fresh
-  copies of the flat arrays);
 * :meth:`CompiledCascade.compute_flat` only fills :attr:`CompiledCascade.out`
-  (the same arrays every call): no Python object per arm.
+  (the same arrays every call): no Python object per arm. The simulator runs it.
+* :meth:`CompiledCascade.compute` (and ``allocate``) returns the reference's
+  :class:`~masterhelper.control.step.Step` API: a :class:`CompiledStep` holding
+  a copy of the flat outputs, whose per-arm :class:`ArmStep` objects are made on
+  first access.
 
-Steps routed to the reference (only those steps: the kernel reports why and
-stops; the reference computes the step and it is copied into the flat arrays,
-``FlatStep.compiled`` is then False and ``FlatStep.routed`` says why):
+Steps routed to the reference (the kernel says why and stops; the reference
+computes the step, which is copied into the flat arrays; ``FlatStep.compiled``
+is then False and ``FlatStep.routed`` names the reason):
 
-* ``"projection"``: a redundant limited arm that hands on (``nv > dim``, not the
-  last arm, master-helper) whose required torque leaves its limits. The
-  reference gives up the smallest transmittable deficit that fits the limits, a
-  QP solved with proxsuite (:class:`~masterhelper.control.projector.DeficitProjector`);
-  the kernel solves no QP.
-* with a commanded squeeze (``control.squeeze_N``, :meth:`Allocator.set_squeeze`)
-  every step is the reference's: the squeeze's internal moments come from a
-  small PROX-QP, which the kernel does not solve;
 * ``"ill-conditioned"``: a saturated arm hands on through a Jacobian with
-  cond > 1e4 (or > ``max_condition``: the reference damps), or a non-square one.
-  There the reference's wrench moves with its SVD's own round-off (about
-  ``eps cond^2`` relative for a damped inverse, and arbitrarily at an exact
-  singularity), so no other algorithm reproduces it to 1e-10; rather than
-  differ from the specification, the step is the reference's. Such steps are
-  rare away from singular poses (the UR5 ring's Jacobians have cond ~ 10).
+  cond > 1e4 (> 1e2 for a non-square one; or > ``max_condition``, where the
+  reference damps). There the reference's wrench moves with its SVD's own
+  round-off (about ``eps cond^2`` relative for a damped inverse, and arbitrarily
+  at an exact singularity), so no other algorithm reproduces it to 1e-10.
+* ``"projection"``: a redundant arm's projection QP whose polish is degenerate
+  (more active rows than unknowns, or a numerically singular KKT system);
+* ``"squeeze"``: the squeeze's QP whose polish fails its checks (the reference
+  then keeps the solver's point, known only to its 1e-10), or a realized tension
+  through an ill-conditioned Jacobian.
 
 Everything else (planar and spatial teams, absolute-angle limits, master-only,
-redundant arms that do not hand on, singular arms that do not need to hand on)
-runs compiled.
-
-The Pinocchio plant's sub-step loop is compiled too:
-:meth:`masterhelper.sim.closed_chain.ClosedChain.advance`.
+redundant arms, projections, squeezes) runs compiled. The choice of this
+variant over the reference is the factory's
+(:func:`masterhelper.control.allocator.make_controller`, through
+:func:`~masterhelper.control.allocator.register_compiled`).
 """
 
 from __future__ import annotations
@@ -61,22 +62,28 @@ import numpy as np
 from ..errors import InvalidValue, ShapeError
 from ..model.team import Team
 from ..native import _cascade
+from .allocator import SQUEEZE_LIMIT_MARGIN, SQUEEZE_QP_ACCURACY, register_compiled
 from .cascade import DEFAULT_MAX_CONDITION, MasterHelperController
 from .feedback import Feedback
 from .state import ReferenceSample, TeamState
-from .step import ArmStep, Step
+from .step import ArmStep, Step, condition_number
 
 _DONE = _cascade.DONE
-_ROUTED = {_cascade.PROJECTION: "projection", _cascade.ILL_CONDITIONED: "ill-conditioned"}
+_ROUTED = {_cascade.PROJECTION: "projection", _cascade.ILL_CONDITIONED: "ill-conditioned",
+           _cascade.SQUEEZE: "squeeze"}
+#: The float fields of a :class:`FlatStep`, in the order of their shared buffer.
+_FLOAT_FIELDS = ("tau", "required", "zero_payload", "help", "deficit", "untransmitted",
+                 "wrench_missing", "handed_on", "condition", "jacobian", "squeeze")
 
 
 @dataclass
 class FlatStep:
     """A control step's outputs as flat arrays, all arms concatenated in cascade order.
 
-    Arm i's joint entries are ``x[slices[i]]``, its task-space rows ``wrench_*[i]``.
+    Arm i's joint entries are ``x[v_slices[i]]``, its task-space rows ``wrench_*[i]``.
     Torques in joint coordinates [N m]; wrenches at the arm's tool in T_i, task rows,
-    ``[force; torque]`` [N; N m].
+    ``[force; torque]`` [N; N m]. The float arrays are views into one buffer
+    (:attr:`buffer`), so that a step is kept by copying it and :attr:`saturated`.
 
     Attributes:
         tau: Applied torques, shape (nv,).
@@ -88,11 +95,17 @@ class FlatStep:
         wrench_missing: Wrench each arm could not apply, shape (m, dim).
         handed_on: That wrench at the next arm's tool, in T_i+1, shape (m, dim).
         untransmitted: Deficit no later arm takes (the reference's ``Step.unmet``), (nv,).
-        condition: Condition number of each arm's task Jacobian, shape (m,).
+        condition: Condition number of each arm's task Jacobian, shape (m,); NaN
+            where not computed (:meth:`CompiledCascade.compute_flat`).
+        jacobian: Each arm's task Jacobian rows (dim, nv_i), row-major, concatenated.
+        squeeze: The tension the commanded squeeze realized, (n_members,) [N]
+            (meaningful where :attr:`squeezed`).
         compiled: Whether the compiled kernel computed this step (False: the
             reference did).
-        routed: Why the reference computed it: "" (it did not), "projection" or
-            "ill-conditioned" (see the module docstring).
+        routed: Why the reference computed it: "" (it did not), or the reason
+            (see the module docstring).
+        squeezed: Whether a squeeze is commanded.
+        buffer: The float arrays' shared memory.
     """
 
     tau: np.ndarray
@@ -105,21 +118,126 @@ class FlatStep:
     handed_on: np.ndarray
     untransmitted: np.ndarray
     condition: np.ndarray
+    jacobian: np.ndarray
+    squeeze: np.ndarray
     compiled: bool = True
     routed: str = ""
+    squeezed: bool = False
+    buffer: np.ndarray | None = None
 
     @classmethod
-    def zeros(cls, nv: int, m: int, dim: int) -> FlatStep:
-        z = np.zeros
-        return cls(tau=z(nv), required=z(nv), zero_payload=z(nv), help=z(nv), deficit=z(nv),
-                   saturated=z(nv, bool), wrench_missing=z((m, dim)), handed_on=z((m, dim)),
-                   untransmitted=z(nv), condition=z(m))
+    def zeros(cls, nv: int, m: int, dim: int, n_jacobian: int = 0,
+              n_members: int = 0) -> FlatStep:
+        """Zeroed outputs of a team of ``m`` arms with ``nv`` joint velocities in all."""
+        layout = flat_layout(nv, m, dim, n_jacobian, n_members)
+        buffer = np.zeros(layout["size"])
+        return cls(saturated=np.zeros(nv, bool), buffer=buffer, **views(buffer, layout))
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         """The arrays in the kernel's ``set_outputs`` order."""
         return (self.tau, self.required, self.zero_payload, self.help, self.deficit,
-                self.saturated, self.wrench_missing, self.handed_on, self.untransmitted,
-                self.condition)
+                self.saturated, self.wrench_missing.reshape(-1), self.handed_on.reshape(-1),
+                self.untransmitted, self.condition, self.jacobian, self.squeeze)
+
+
+def flat_layout(nv: int, m: int, dim: int, n_jacobian: int, n_members: int) -> dict:
+    """Offsets and shapes of :class:`FlatStep`'s float fields in its buffer."""
+    shapes = {"tau": (nv,), "required": (nv,), "zero_payload": (nv,), "help": (nv,),
+              "deficit": (nv,), "untransmitted": (nv,), "wrench_missing": (m, dim),
+              "handed_on": (m, dim), "condition": (m,), "jacobian": (n_jacobian,),
+              "squeeze": (n_members,)}
+    layout, offset = {}, 0
+    for name in _FLOAT_FIELDS:
+        size = int(np.prod(shapes[name]))
+        layout[name] = (offset, offset + size, shapes[name])
+        offset += size
+    layout["size"] = offset
+    return layout
+
+
+def views(buffer: np.ndarray, layout: dict) -> dict[str, np.ndarray]:
+    """The float fields of :class:`FlatStep` as views into ``buffer``."""
+    return {name: buffer[a:b].reshape(shape) for name, (a, b, shape) in
+            ((n, layout[n]) for n in _FLOAT_FIELDS)}
+
+
+class CompiledStep(Step):
+    """The :class:`~masterhelper.control.step.Step` of a compiled step: a copy of the
+    flat outputs; its per-arm :class:`ArmStep` objects (and, where the kernel left
+    them out, the condition numbers, from the kept Jacobians with the reference's
+    :func:`~masterhelper.control.step.condition_number`) are made on first access."""
+
+    def __init__(self, ctrl: CompiledCascade, buffer: np.ndarray, saturated: np.ndarray,
+                 squeeze: bool):
+        self._ctrl, self._buffer, self._saturated = ctrl, buffer, saturated
+        self._arms: list[ArmStep] | None = None
+        self.squeeze = self._field("squeeze") if squeeze else None
+
+    def _field(self, name: str) -> np.ndarray:
+        a, b, shape = self._ctrl.layout[name]
+        return self._buffer[a:b].reshape(shape)
+
+    @property
+    def arms(self) -> list[ArmStep]:  # type: ignore[override]
+        if self._arms is None:
+            f = views(self._buffer, self._ctrl.layout)
+            sat = self._saturated
+            arms = []
+            dim = self._ctrl.team.dim
+            for i, (s, j) in enumerate(zip(self._ctrl.v_slices, self._ctrl.j_slices)):
+                cond = float(f["condition"][i])
+                if cond != cond:  # NaN: not computed by the kernel
+                    cond = condition_number(f["jacobian"][j].reshape(dim, -1))
+                arms.append(ArmStep(tau=f["tau"][s], required=f["required"][s],
+                                    zero_payload=f["zero_payload"][s], help=f["help"][s],
+                                    deficit=f["deficit"][s], wrench_missing=f["wrench_missing"][i],
+                                    handed_on=f["handed_on"][i], saturated=sat[s],
+                                    untransmitted=f["untransmitted"][s], condition=cond))
+            self._arms = arms
+        return self._arms
+
+    @property
+    def unmet(self) -> list[np.ndarray]:  # type: ignore[override]
+        u = self._field("untransmitted")
+        return [u[s] for s in self._ctrl.v_slices]
+
+    @property
+    def torques(self) -> list[np.ndarray]:
+        tau = self._field("tau")
+        return [tau[s] for s in self._ctrl.v_slices]
+
+    @property
+    def unmet_norm(self) -> float:
+        return float(np.sqrt(sum(float(u @ u) for u in self.unmet)))
+
+    @property
+    def saturated(self) -> bool:  # type: ignore[override]
+        return bool(self._saturated.any())
+
+
+def arm_spec(model, arm, kp: float, kd: float, chain: np.ndarray | None,
+             projected: bool):
+    """The kernel's description of one arm (``_cascade.ArmSpec``).
+
+    Args:
+        model: The arm's ``pin.Model`` in the cascade (the master's with the payload).
+        arm: The :class:`~masterhelper.model.arm.Arm` (tool frame, limits, limit maps).
+        kp, kd: Its gains [1/s^2], [1/s].
+        chain: ``g_{i+1}Mg_i`` dual action, task rows (dim, dim); None for the last arm.
+        projected: Whether its deficit is projected (a redundant limited arm that hands on).
+    """
+    spec = _cascade.ArmSpec()
+    spec.model = model
+    spec.tool_frame = int(arm.tool_frame_id)
+    spec.kp, spec.kd = float(kp), float(kd)
+    spec.limited = arm.torque_limit is not None
+    spec.limit = (np.asarray(arm.torque_limit, float) if arm.torque_limit is not None
+                  else np.full(arm.nv, np.inf))
+    spec.limit_map = np.asarray(arm.limit_map, float)
+    spec.limit_map_inv = np.asarray(arm.limit_map_inv, float)
+    spec.projected = bool(projected)
+    spec.chain = np.zeros((0, 0)) if chain is None else np.asarray(chain, float)
+    return spec
 
 
 class CompiledCascade(MasterHelperController):
@@ -135,10 +253,12 @@ class CompiledCascade(MasterHelperController):
         kd: Velocity gains [1/s], a number or one per arm.
         allocator: ``"master-helper"`` or ``"master-only"``.
         max_condition: Condition number above which the force chain damps.
+        feedback: PD feedback (the kernel implements no other).
 
     Attributes:
         out: The :class:`FlatStep` that :meth:`compute_flat` fills.
         q_slices, v_slices: Arm i's part of the flat configuration and velocity.
+        j_slices: Arm i's part of :attr:`FlatStep.jacobian`.
     """
 
     def __init__(self, team: Team, kp: float | Sequence[float] = 100.0,
@@ -149,37 +269,58 @@ class CompiledCascade(MasterHelperController):
         if type(self.feedback) is not Feedback:
             raise InvalidValue("feedback", self.feedback.name,
                                "the compiled cascade implements the PD feedback only")
-        ref = self
-        allocator = self.mode
         arms = team.arms
         models = [self.master_model] + [a.model for a in arms[1:]]
-        frames = [a.tool_frame_id for a in arms]
-        for i, (model, arm) in enumerate(zip(models, arms)):
+        for model, arm in zip(models, arms):
             if (not model.existFrame(arm.tool_frame)
-                    or model.getFrameId(arm.tool_frame) != frames[i]):
+                    or model.getFrameId(arm.tool_frame) != arm.tool_frame_id):
                 raise InvalidValue(f"arm {arm.name!r}.tool_frame", arm.tool_frame,
                                    "tool frame id differs in the cascade's model")
-        limits = [np.ascontiguousarray(a.torque_limit, float) if a.torque_limit is not None
-                  else np.full(a.nv, np.inf) for a in arms]
-        self._kernel = _cascade.Cascade(
-            models=models, tool_frames=frames,
-            rows=np.ascontiguousarray(team.rows, np.int64),
-            chain=[np.ascontiguousarray(c, float) for c in self.chain],
-            kp=[float(x) for x in self.kp], kd=[float(x) for x in self.kd],
-            limits=limits, limited=[a.torque_limit is not None for a in arms],
-            limit_maps=[np.ascontiguousarray(a.limit_map, float) for a in arms],
-            limit_maps_inv=[np.ascontiguousarray(a.limit_map_inv, float) for a in arms],
-            projected=[p is not None for p in ref.projectors],
-            max_condition=self.max_condition, master_only=allocator == "master-only")
+        self.specs = [arm_spec(model, arm, self.kp[i], self.kd[i],
+                               self.chain[i] if i + 1 < team.m else None,
+                               self.projectors[i] is not None)
+                      for i, (model, arm) in enumerate(zip(models, arms))]
+        self._kernel = _cascade.Cascade(self.specs, np.ascontiguousarray(team.rows, np.int64),
+                                        self.max_condition, self.mode == "master-only")
+        self._floor = None
         self.nq, self.nv = self._kernel.nq, self._kernel.nv
-        self.q_slices, self.v_slices = [], []
-        q0 = v0 = 0
+        self.q_slices, self.v_slices, self.j_slices = [], [], []
+        q0 = v0 = j0 = 0
         for a in arms:
             self.q_slices.append(slice(q0, q0 + a.nq))
             self.v_slices.append(slice(v0, v0 + a.nv))
-            q0, v0 = q0 + a.nq, v0 + a.nv
-        self.out = FlatStep.zeros(self.nv, team.m, team.dim)
+            self.j_slices.append(slice(j0, j0 + team.dim * a.nv))
+            q0, v0, j0 = q0 + a.nq, v0 + a.nv, j0 + team.dim * a.nv
+        self._bind(0)
+
+    def _bind(self, n_members: int) -> None:
+        """Allocate :attr:`out` (with ``n_members`` squeeze tensions) and bind it."""
+        team = self.team
+        self.layout = flat_layout(self.nv, team.m, team.dim, self._kernel.jacobian_size,
+                                  n_members)
+        self.out = FlatStep.zeros(self.nv, team.m, team.dim, self._kernel.jacobian_size,
+                                  n_members)
         self._kernel.set_outputs(*self.out.arrays())
+
+    # --------------------------------------------------------------- squeeze
+    def set_squeeze(self, squeeze_N) -> None:
+        """See :meth:`Allocator.set_squeeze`; the kernel computes the squeezed steps."""
+        super().set_squeeze(squeeze_N)
+        if self._squeeze_F is None:
+            self._kernel.clear_squeeze()
+            self.out.squeezed = False
+            return
+        link = self.linkage
+        if self.out.squeeze.shape != (link.n_members,):
+            self._bind(link.n_members)
+        d, t = link.dim, link.n_members
+        E = self._squeeze_free
+        self._kernel.set_squeeze(
+            np.ascontiguousarray(self._squeeze_F, float),
+            np.ascontiguousarray(E.reshape(E.shape[0], -1), float),
+            np.ascontiguousarray(link.matrix[d:d + t], float),
+            SQUEEZE_LIMIT_MARGIN, SQUEEZE_QP_ACCURACY)
+        self.out.squeezed = True
 
     # ----------------------------------------------------------------- steps
     def compute_flat(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
@@ -198,10 +339,12 @@ class CompiledCascade(MasterHelperController):
         Returns:
             :attr:`out`, overwritten by every call (copy what you keep).
         """
-        status = self._kernel.step(q, v, q_d, v_d, a_d, condition)
+        status = self._kernel.step(q, v, q_d, v_d, a_d, condition, self.squeeze_hold)
+        out = self.out
         if status == _DONE:
-            self.out.compiled, self.out.routed = True, ""
-            return self.out
+            if not out.compiled:
+                out.compiled, out.routed = True, ""
+            return out
         return self._from_reference(q, v, q_d, v_d, a_d, _ROUTED[status])
 
     def compute(self, q: Sequence[np.ndarray] | np.ndarray, v, q_d, v_d, a_d) -> Step:
@@ -213,41 +356,36 @@ class CompiledCascade(MasterHelperController):
             q_d, v_d, a_d: Per arm (or flat), the reference.
 
         Returns:
-            The applied torques and their diagnostics, as the reference computes them.
+            The applied torques and their diagnostics, as the reference computes
+            them (a :class:`CompiledStep`).
         """
-        flat = self.compute_flat(*(self._flat(x, n) for x, n in
-                                   ((q, self.nq), (v, self.nv), (q_d, self.nq),
-                                    (v_d, self.nv), (a_d, self.nv))), condition=True)
-        return self.step_from(flat)
+        nq, nv = self.nq, self.nv
+        return self.step_from(self.compute_flat(self._flat(q, nq), self._flat(v, nv),
+                                                self._flat(q_d, nq), self._flat(v_d, nv),
+                                                self._flat(a_d, nv)))
 
     def allocate(self, state: TeamState, ref: ReferenceSample) -> Step:
-        if self.squeeze_set is not None:  # the kernel has no squeeze: the reference's step
-            return MasterHelperController.allocate(self, state, ref)
         return self.compute(state.q, state.v, ref.q, ref.v, ref.a)
 
-    def step_from(self, flat: FlatStep) -> Step:
+    def step_from(self, flat: FlatStep) -> CompiledStep:
         """A :class:`~masterhelper.control.step.Step` from flat outputs (copied)."""
-        tau, req, own, help_, deficit = (flat.tau.copy(), flat.required.copy(),
-                                         flat.zero_payload.copy(), flat.help.copy(),
-                                         flat.deficit.copy())
-        sat, untr = flat.saturated.copy(), flat.untransmitted.copy()
-        w_miss, w_on = flat.wrench_missing.copy(), flat.handed_on.copy()
-        arms = []
-        for i, s in enumerate(self.v_slices):
-            arms.append(ArmStep(tau=tau[s], required=req[s], zero_payload=own[s],
-                                help=help_[s], deficit=deficit[s], wrench_missing=w_miss[i],
-                                handed_on=w_on[i], saturated=sat[s], untransmitted=untr[s],
-                                condition=float(flat.condition[i])))
-        return Step(arms, [a.untransmitted for a in arms])
+        return CompiledStep(self, flat.buffer.copy(), flat.saturated.copy(), flat.squeezed)
 
     def floor(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> float:
         """Benchmark floor: per arm one rnea and one ``computeFrameJacobian`` (LOCAL)
-        in a C++ loop, on flat arrays (as :meth:`compute_flat`). Returns a checksum."""
-        return self._kernel.floor(q, v, a)
+        in a C++ loop (``src/floor.cpp``), on flat arrays (as :meth:`compute_flat`).
+        Returns a checksum."""
+        if self._floor is None:
+            self._floor = _cascade.Floor(self.specs)
+        return self._floor(q, v, a)
 
     # -------------------------------------------------------------- internals
-    def _flat(self, x, n: int) -> np.ndarray:
-        if isinstance(x, np.ndarray) and x.ndim == 1:
+    @staticmethod
+    def _flat(x, n: int) -> np.ndarray:
+        if type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64 \
+                and x.flags.c_contiguous:
+            arr = x
+        elif isinstance(x, np.ndarray) and x.ndim == 1:
             arr = np.ascontiguousarray(x, float)
         else:
             arr = np.ascontiguousarray(np.concatenate([np.asarray(p, float).reshape(-1)
@@ -269,8 +407,20 @@ class CompiledCascade(MasterHelperController):
             out.untransmitted[s] = step.unmet[i]
             out.wrench_missing[i], out.handed_on[i] = a.wrench_missing, a.handed_on
             out.condition[i] = a.condition
+        if step.squeeze is not None:
+            out.squeeze[:] = step.squeeze
         out.compiled, out.routed = False, reason
         return out
 
 
-__all__ = ["CompiledCascade", "FlatStep"]
+@register_compiled("master-helper", "master-only")
+def compiled_cascade(name: str, team: Team, kp, kd, *, feedback: Feedback | None = None,
+                     **options) -> CompiledCascade | None:
+    """The compiled variant of the cascade allocator ``name``, or None where the
+    kernel does not implement the request (a feedback other than PD: sliding)."""
+    if feedback is not None and type(feedback) is not Feedback:
+        return None
+    return CompiledCascade(team, kp, kd, name, feedback=feedback, **options)
+
+
+__all__ = ["CompiledCascade", "CompiledStep", "FlatStep", "arm_spec", "compiled_cascade"]

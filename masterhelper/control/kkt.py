@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+#: A constraint row within ``ACTIVE_TOLERANCE (1 + |u - l|)`` of a bound at the
+#: solver's point is taken as active for the polish.
+ACTIVE_TOLERANCE = 1e-6
+
 
 def polish(H: np.ndarray, g: np.ndarray, A: np.ndarray | None, b: np.ndarray | None,
            C: np.ndarray | None, l: np.ndarray | None, u: np.ndarray | None,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kkt import polish
+from .kkt import ACTIVE_TOLERANCE, polish
 
 
 class DeficitProjector:
@@ -67,7 +67,7 @@ class DeficitProjector:
     def _polish(H, A, lo, hi, f):
         """Re-solve the equality QP on the active set found by the solver."""
         Af = A @ f
-        tol = 1e-6 * (1 + np.abs(hi - lo))
+        tol = ACTIVE_TOLERANCE * (1 + np.abs(hi - lo))
         at_lo, at_hi = np.abs(Af - lo) < tol, np.abs(Af - hi) < tol
         return polish(H, np.zeros(len(f)), None, None, A, lo, hi, at_hi & ~at_lo, at_lo,
                       check=False)

@@ -74,72 +74,122 @@ class Log:
     squeeze: np.ndarray | None = None
     #: Member names, e.g. ``"master-helper"``, in the columns' order.
     members: list = field(default_factory=list)
+    #: For a compiled controller, ``{"steps", "routed", "routed_reasons"}``: control
+    #: steps, how many of them the reference computed, and why (reason -> count);
+    #: None for the others.
+    compiled: dict | None = None
 
 
 class Recorder:
-    """Preallocated per-step arrays; trimmed when the run ends."""
+    """Preallocated per-step arrays, all arms' joints side by side (cascade order);
+    split per arm and trimmed when the run ends (:meth:`finish`).
+
+    A step is recorded from flat arrays (:meth:`add_flat`, what the compiled
+    cascade's :class:`~masterhelper.control.compiled.FlatStep` holds) or from a
+    :class:`~masterhelper.control.step.Step` (:meth:`add`), with the same result.
+    """
 
     def __init__(self, team: Team, N: int):
         self.team = team
         m = team.m
-        nq = [a.nq for a in team.arms]
-        nv = [a.nv for a in team.arms]
+        nq = sum(a.nq for a in team.arms)
+        nv = sum(a.nv for a in team.arms)
+        self.q_slices, self.v_slices = [], []
+        q0 = v0 = 0
+        for a in team.arms:
+            self.q_slices.append(slice(q0, q0 + a.nq))
+            self.v_slices.append(slice(v0, v0 + a.nv))
+            q0, v0 = q0 + a.nq, v0 + a.nv
         z = np.zeros
         self.t = z(N)
-        self.q = [z((N, n)) for n in nq]
-        self.v = [z((N, n)) for n in nv]
-        self.q_d = [z((N, n)) for n in nq]
-        self.tau = [z((N, n)) for n in nv]
-        self.applied = [z((N, n)) for n in nv]
-        self.required = [z((N, n)) for n in nv]
-        self.zero_payload = [z((N, n)) for n in nv]
-        self.deficit = [z((N, n)) for n in nv]
-        self.tau_limited = [z((N, n)) for n in nv]
-        self.required_limited = [z((N, n)) for n in nv]
-        self.saturated = [z((N, n), bool) for n in nv]
+        self.q, self.q_d = z((N, nq)), z((N, nq))
+        self.v, self.tau, self.applied = z((N, nv)), z((N, nv)), z((N, nv))
+        self.required, self.zero_payload, self.deficit = z((N, nv)), z((N, nv)), z((N, nv))
+        self.untransmitted = z((N, nv))
+        self.saturated = z((N, nv), bool)
         self.pos_err, self.rot_err = z(N), z(N)
         self.res_p, self.res_r = z(N), z(N)
         self.wrenches = z((N, m, team.dim))
-        self.fi, self.ti, self.unmet = z(N), z(N), z(N)
+        self.fi, self.ti = z(N), z(N)
         self.poses = z((N, 4, 4))
         self.linkage = team_linkage(team)
         n_members = self.linkage.n_members if self.linkage is not None else 0
         self.squeeze = z((N, n_members))
         self.filled = 0
 
+    def add_flat(self, k: int, t: float, q: np.ndarray, v: np.ndarray, q_d: np.ndarray,
+                 out, err: np.ndarray, res_p: float, res_r: float, wrenches: np.ndarray,
+                 fi: float, ti: float, pose, applied: np.ndarray) -> None:
+        """Row k from flat arrays: the measured ``q`` (nq,), ``v`` (nv,), the reference
+        ``q_d`` (nq,), the controller's outputs ``out`` (``tau``, ``required``,
+        ``zero_payload``, ``deficit``, ``saturated``, ``untransmitted`` (nv,), and
+        ``squeeze`` (n_members,) if ``out.squeezed``), and the plant's ``applied``
+        torques (nv,)."""
+        self.t[k] = t
+        self.q[k], self.v[k], self.q_d[k] = q, v, q_d
+        self.tau[k], self.required[k] = out.tau, out.required
+        self.zero_payload[k], self.deficit[k] = out.zero_payload, out.deficit
+        self.untransmitted[k], self.saturated[k] = out.untransmitted, out.saturated
+        self.applied[k] = applied
+        if out.squeezed:
+            self.squeeze[k] = out.squeeze
+        self._add_common(k, err, res_p, res_r, wrenches, fi, ti, pose)
+
     def add(self, k, t, qs, vs, q_d, step: Step, err, res_p, res_r, wrenches, fi, ti, pose,
             applied):
+        """Row k from per-arm lists and a :class:`~masterhelper.control.step.Step`."""
         self.t[k] = t
-        for i, (arm, s) in enumerate(zip(self.team.arms, step.arms)):
-            self.q[i][k], self.v[i][k], self.q_d[i][k] = qs[i], vs[i], q_d[i]
-            self.tau[i][k], self.required[i][k] = s.tau, s.required
-            self.applied[i][k] = applied[i]
-            self.zero_payload[i][k], self.deficit[i][k] = s.zero_payload, s.deficit
-            self.tau_limited[i][k] = arm.limit_map @ s.tau
-            self.required_limited[i][k] = arm.limit_map @ s.required
-            self.saturated[i][k] = s.saturated
+        cat = np.concatenate
+        self.q[k], self.v[k], self.q_d[k] = cat(qs), cat(vs), cat(q_d)
+        arms = step.arms
+        self.tau[k] = cat([s.tau for s in arms])
+        self.required[k] = cat([s.required for s in arms])
+        self.zero_payload[k] = cat([s.zero_payload for s in arms])
+        self.deficit[k] = cat([s.deficit for s in arms])
+        self.saturated[k] = cat([s.saturated for s in arms])
+        self.untransmitted[k] = cat(step.unmet)
+        self.applied[k] = cat(applied)
+        if step.squeeze is not None:
+            self.squeeze[k] = step.squeeze
+        self._add_common(k, err, res_p, res_r, wrenches, fi, ti, pose)
+
+    def _add_common(self, k, err, res_p, res_r, wrenches, fi, ti, pose) -> None:
         self.pos_err[k] = np.linalg.norm(err[:3])
         self.rot_err[k] = np.linalg.norm(err[3:])
         self.res_p[k], self.res_r[k] = res_p, res_r
         self.wrenches[k] = wrenches
         self.fi[k], self.ti[k] = fi, ti
-        self.unmet[k] = step.unmet_norm
         self.poses[k] = pose.homogeneous
-        if step.squeeze is not None:
-            self.squeeze[k] = step.squeeze
         self.filled = k + 1
 
+    def _per_arm(self, x: np.ndarray, slices, n: int) -> list[np.ndarray]:
+        return [np.ascontiguousarray(x[:n, s]) for s in slices]
+
+    def _unmet(self, n: int) -> np.ndarray:
+        """:attr:`Step.unmet_norm` of every row: sqrt of the sum over arms of u_i . u_i."""
+        total = np.zeros(n)
+        for s in self.v_slices:
+            u = self.untransmitted[:n, s]
+            total += np.einsum("ij,ij->i", u, u)
+        return np.sqrt(total)
+
     def finish(self, n: int, complete: bool, stop_reason: str) -> Log:
-        cut = lambda xs: [x[:n] for x in xs]  # noqa: E731
-        return Log(t=self.t[:n], q=cut(self.q), v=cut(self.v), q_d=cut(self.q_d),
-                   tau=cut(self.tau), applied=cut(self.applied), required=cut(self.required),
-                   zero_payload=cut(self.zero_payload), deficit=cut(self.deficit),
-                   tau_limited=cut(self.tau_limited), required_limited=cut(self.required_limited),
-                   saturated=cut(self.saturated), position_error=self.pos_err[:n],
+        qs, vs = self.q_slices, self.v_slices
+        tau, required = self._per_arm(self.tau, vs, n), self._per_arm(self.required, vs, n)
+        arms = self.team.arms
+        return Log(t=self.t[:n], q=self._per_arm(self.q, qs, n), v=self._per_arm(self.v, vs, n),
+                   q_d=self._per_arm(self.q_d, qs, n), tau=tau,
+                   applied=self._per_arm(self.applied, vs, n), required=required,
+                   zero_payload=self._per_arm(self.zero_payload, vs, n),
+                   deficit=self._per_arm(self.deficit, vs, n),
+                   tau_limited=[x @ a.limit_map.T for a, x in zip(arms, tau)],
+                   required_limited=[x @ a.limit_map.T for a, x in zip(arms, required)],
+                   saturated=self._per_arm(self.saturated, vs, n),
+                   position_error=self.pos_err[:n],
                    orientation_error=self.rot_err[:n], residual_position=self.res_p[:n],
                    residual_orientation=self.res_r[:n], wrenches=self.wrenches[:n],
                    force_imbalance=self.fi[:n], torque_imbalance=self.ti[:n],
-                   unmet=self.unmet[:n], object_poses=self.poses[:n], complete=complete,
+                   unmet=self._unmet(n), object_poses=self.poses[:n], complete=complete,
                    stop_reason=stop_reason, tensions=self._tensions(n),
                    squeeze=self.squeeze[:n], members=self._members())
 

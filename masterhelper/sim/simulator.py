@@ -1,9 +1,16 @@
 """The control loop: a controller driving a plant at the control rate.
 
 Zero-order hold: at each control instant the plant is measured, the
-controller computes every arm's torques from that state and the reference
-(:class:`~masterhelper.control.state.TeamState`, its kinematics computed once),
+controller computes every arm's torques from that state and the reference,
 and the plant advances one control period under them in sub-steps.
+
+The compiled cascade (:class:`~masterhelper.control.compiled.CompiledCascade`,
+the default controller) runs on flat arrays: the measured state and the
+reference sample (all arms side by side) go into its ``compute_flat``, and the
+log is written from the flat outputs it fills, with no Python object per arm
+per step. Every other allocator runs through ``allocate``
+(:class:`~masterhelper.control.state.TeamState`, its kinematics computed once)
+and its :class:`~masterhelper.control.step.Step`; the log is the same either way.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..control.allocator import Allocator
+from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InvalidValue, MasterHelperError
 from ..motion.planning import Reference
@@ -83,34 +91,54 @@ class Simulator:
                     ref.object_poses[0], ref.object_twists[0])
         steps = N - 1
         rec = Recorder(team, steps)
+        compiled = isinstance(ctrl, CompiledCascade)
+        routed: dict[str, int] = {}
+        if compiled:  # the reference's samples side by side, one row per instant
+            Q_d, V_d, A_d = (np.ascontiguousarray(np.concatenate([x[i] for i in range(m)], axis=1))
+                             for x in (ref.q, ref.v, ref.a))
+        qs_, vs_ = rec.q_slices, rec.v_slices
         stop_reason = ""
         controller_time = 0.0
         qs, vs = plant.measure()
+        perf_counter, isfinite, cat = _time.perf_counter, np.isfinite, np.concatenate
         for k in range(steps):
             t = float(ref.times[k])
             read_q, read_v = (qs, vs) if self.sensor is None else self.sensor.read(qs, vs)
-            sample = ReferenceSample.of(ref, k)
-            tic = _time.perf_counter()
+            tic = perf_counter()
             try:
-                step = ctrl.allocate(TeamState(team, read_q, read_v), sample)
+                if compiled:
+                    out = ctrl.compute_flat(cat(read_q), cat(read_v), Q_d[k], V_d[k], A_d[k])
+                    if not out.compiled:
+                        routed[out.routed] = routed.get(out.routed, 0) + 1
+                    tau = out.tau
+                    torques = [tau[s] for s in vs_]
+                else:
+                    sample = ReferenceSample.of(ref, k)
+                    step = ctrl.allocate(TeamState(team, read_q, read_v), sample)
+                    torques = step.torques
+                    tau = cat(torques)
             except MasterHelperError as exc:  # e.g. an infeasible QP allocation
                 stop_reason = f"t = {t:.4g} s: {exc}"
                 break
-            controller_time += _time.perf_counter() - tic
-            torques = step.torques
-            if not all(np.all(np.isfinite(x)) for x in torques):
+            controller_time += perf_counter() - tic
+            if not isfinite(tau).all():
                 stop_reason = f"t = {t:.4g} s: the controller returned non-finite torques"
                 break
             adv = plant.advance(torques, self.control_dt, self.sim_dt)
             q_next, v_next = plant.measure()
-            if not all(np.all(np.isfinite(x)) for x in q_next + v_next):
+            if not all(isfinite(x).all() for x in q_next + v_next):
                 stop_reason = f"t = {t + self.control_dt:.4g} s: the state became NaN or infinite"
                 break
             pose = plant.object_pose()
             err = pin.log6(ref.object_poses[k + 1].actInv(pose)).vector
             fi, ti = load_share_norms(team, adv.wrenches)
-            rec.add(k, t, qs, vs, sample.q, step, err, adv.residual_position,
-                    adv.residual_orientation, adv.wrenches, fi, ti, pose, adv.applied)
+            if compiled:
+                rec.add_flat(k, t, cat(qs), cat(vs), Q_d[k], out, err, adv.residual_position,
+                             adv.residual_orientation, adv.wrenches, fi, ti, pose,
+                             cat(adv.applied))
+            else:
+                rec.add(k, t, qs, vs, sample.q, step, err, adv.residual_position,
+                        adv.residual_orientation, adv.wrenches, fi, ti, pose, adv.applied)
             qs, vs = q_next, v_next  # the next step's measurement: measured once
             if adv.residual_position > self.max_residual:
                 stop_reason = (f"t = {t + self.control_dt:.4g} s: constraint residual "
@@ -124,4 +152,7 @@ class Simulator:
                 progress(k + 1, steps)
         log = rec.finish(rec.filled, complete=not stop_reason, stop_reason=stop_reason)
         log.controller_seconds = controller_time
+        if compiled:
+            log.compiled = {"steps": rec.filled, "routed": sum(routed.values()),
+                            "routed_reasons": dict(sorted(routed.items()))}
         return log
