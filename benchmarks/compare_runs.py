@@ -36,6 +36,8 @@ CASES = {
     "ur5_ring": ["ur5_ring"],
     "qp_squeeze": ["ur5_pair_box", "--allocator", "qp", "--set", "control.squeeze_N=-20"],
     "cascade_squeeze": ["ur5_pair_box", "--set", "control.squeeze_N=-20"],
+    "cascade_squeeze_reference": ["ur5_pair_box", "--set", "control.squeeze_N=-20", "--set",
+                                  "control.options.master-helper.reference=true"],
     "sensor_friction": ["ur5_pair_box", "--set", "plant.noise_q=1e-4",
                         "--set", "plant.noise_v=1e-3", "--set", "plant.delay_steps=2",
                         "--set", "plant.friction_viscous=0.5",
@@ -50,7 +52,8 @@ SKIP = {"wall_time_s", "compiled"}
 def run_case(tree: Path, name: str, out: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     scenario, *rest = CASES[name]
-    cmd = [sys.executable, "-m", "masterhelper", "run", str(tree / "scenarios" / f"{scenario}.toml"),
+    path = tree / "scenarios" / f"{scenario}.toml"
+    cmd = [sys.executable, "-m", "masterhelper", "run", str(path),
            *rest, "--out", str(out / name),
            "--no-plots", "--no-replay", "--quiet"]
     proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
@@ -71,7 +74,7 @@ def leaves(x, prefix=""):
         yield prefix, x
 
 
-def differences(a: Path, b: Path, rtol: float) -> list[str]:
+def differences(a: Path, b: Path, rtol: float, atol: float = 0.0) -> list[str]:
     out = []
     sa = dict(leaves(json.loads((a / "summary.json").read_text())))
     sb = dict(leaves(json.loads((b / "summary.json").read_text())))
@@ -79,7 +82,7 @@ def differences(a: Path, b: Path, rtol: float) -> list[str]:
         x, y = sa.get(key), sb.get(key)
         if isinstance(x, (int, float)) and isinstance(y, (int, float)) \
                 and not isinstance(x, bool):
-            if not abs(x - y) <= rtol * max(abs(x), abs(y)) and not (x != x and y != y):
+            if not abs(x - y) <= rtol * max(abs(x), abs(y)) + atol and not (x != x and y != y):
                 out.append(f"summary {key}: {x!r} vs {y!r}")
         elif x != y:
             out.append(f"summary {key}: {x!r} vs {y!r}")
@@ -91,7 +94,7 @@ def differences(a: Path, b: Path, rtol: float) -> list[str]:
         x, y = la[key], lb[key]
         if x.dtype.kind in "fc":
             scale = max(float(np.abs(y).max()) if y.size else 0.0, 1e-300)
-            if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=rtol * scale,
+            if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=rtol * scale + atol,
                                                       equal_nan=True):
                 err = float(np.abs(x - y).max()) / scale if x.shape == y.shape else "shape"
                 out.append(f"log {key}: differs (max relative {err})")
@@ -106,6 +109,8 @@ def main(argv=None) -> int:
     parser.add_argument("--tree", type=Path, default=ROOT, help="checkout whose code runs")
     parser.add_argument("--against", type=Path, default=None, help="earlier runs to compare")
     parser.add_argument("--rtol", type=float, default=1e-9)
+    parser.add_argument("--atol", type=float, default=0.0,
+                        help="absolute tolerance added (round-off-sized numbers)")
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     args = parser.parse_args(argv)
     bad = 0
@@ -115,7 +120,7 @@ def main(argv=None) -> int:
         line = f"{name:16s} wall {wall:7.3f} s"
         if args.against is not None:
             before = json.loads((args.against / name / "summary.json").read_text())
-            diffs = differences(args.against / name, args.out / name, args.rtol)
+            diffs = differences(args.against / name, args.out / name, args.rtol, args.atol)
             line += f" (before {before['wall_time_s']:7.3f} s, ratio " \
                     f"{wall / before['wall_time_s']:.2f})"
             line += ": same" if not diffs else f": {len(diffs)} differences"

@@ -99,6 +99,10 @@ struct ArmKernel {
   Eigen::SelfAdjointEigenSolver<SmallMatrix> eig;
   Eigen::PartialPivLU<SmallMatrix> lu;
   SmallMatrix inverse;
+  // The spatial square case (6 x 6, a UR5's), fixed-size: the common hand-on.
+  Eigen::PartialPivLU<Eigen::Matrix<double, 6, 6>> lu6;
+  Eigen::Matrix<double, 6, 6> J6x6, inverse6;
+  Eigen::Matrix<double, 6, 1> f6;
   Projector projector{1, 1};
   ProjectionResult projection;
 };
@@ -465,6 +469,20 @@ class Cascade {
       const VectorXd &s = svd.singularValues();
       arm.f = svd.matrixU() * ((svd.matrixV().transpose() * arm.deficit).array() / s.array())
                                   .matrix();
+    } else if (dim_ == 6) {
+      const double limit = std::min(kLuCondition, max_condition_);
+      arm.J6x6 = arm.J;
+      arm.lu6.compute(arm.J6x6.transpose());
+      if (!(arm.cond <= limit)) {  // as lu_accurate, fixed-size
+        if (!std::isnan(arm.cond)) return false;
+        arm.inverse6 = arm.lu6.inverse();
+        if (!(arm.J6x6.norm() * arm.inverse6.norm() <= limit)) {
+          arm.cond = condition_number(arm);
+          if (!(arm.cond <= limit)) return false;
+        }
+      }
+      arm.f6 = arm.lu6.solve(Eigen::Matrix<double, 6, 1>(arm.deficit));
+      arm.f = arm.f6;
     } else {
       arm.lu.compute(arm.J.transpose());
       if (!lu_accurate(arm, arm.J, std::min(kLuCondition, max_condition_))) return false;

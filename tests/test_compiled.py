@@ -27,8 +27,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from masterhelper.app import scenario
-from masterhelper.app.runner import chain_for, reference_for, simulator_for
-from masterhelper.app.runner import run
+from masterhelper.app.runner import chain_for, reference_for, run, simulator_for
 from masterhelper.control.allocator import make_controller
 from masterhelper.control.cascade import MasterHelperController
 from masterhelper.control.compiled import CompiledCascade, FlatStep

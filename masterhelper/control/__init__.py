@@ -24,7 +24,8 @@ from .state import ReferenceSample, TeamState
 from .step import ArmStep, Step
 
 __all__ = [
-    "REGISTRY", "Allocator", "ArmStep", "BaselineController", "CompiledCascade", "ErhartHircheController",
+    "REGISTRY", "Allocator", "ArmStep", "BaselineController",
+    "CompiledCascade", "ErhartHircheController",
     "Feedback", "MasterHelperController", "MasterOnlyController", "Option",
     "PseudoInverseController", "QPController", "ReferenceSample", "Step", "TeamState",
     "allocator_class", "allocator_names", "clip", "make_controller", "register_allocator",

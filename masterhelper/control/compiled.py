@@ -55,7 +55,6 @@ variant over the reference is the factory's
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,156 +64,13 @@ from ..native import _cascade
 from .allocator import SQUEEZE_LIMIT_MARGIN, SQUEEZE_QP_ACCURACY, register_compiled
 from .cascade import DEFAULT_MAX_CONDITION, MasterHelperController
 from .feedback import Feedback
+from .flat import CompiledStep, FlatStep, flat_layout
 from .state import ReferenceSample, TeamState
-from .step import ArmStep, Step, condition_number
+from .step import Step
 
 _DONE = _cascade.DONE
 _ROUTED = {_cascade.PROJECTION: "projection", _cascade.ILL_CONDITIONED: "ill-conditioned",
            _cascade.SQUEEZE: "squeeze"}
-#: The float fields of a :class:`FlatStep`, in the order of their shared buffer.
-_FLOAT_FIELDS = ("tau", "required", "zero_payload", "help", "deficit", "untransmitted",
-                 "wrench_missing", "handed_on", "condition", "jacobian", "squeeze")
-
-
-@dataclass
-class FlatStep:
-    """A control step's outputs as flat arrays, all arms concatenated in cascade order.
-
-    Arm i's joint entries are ``x[v_slices[i]]``, its task-space rows ``wrench_*[i]``.
-    Torques in joint coordinates [N m]; wrenches at the arm's tool in T_i, task rows,
-    ``[force; torque]`` [N; N m]. The float arrays are views into one buffer
-    (:attr:`buffer`), so that a step is kept by copying it and :attr:`saturated`.
-
-    Attributes:
-        tau: Applied torques, shape (nv,).
-        required: Torques before clipping, shape (nv,).
-        zero_payload: Each arm's own computed torque (master: with the payload), (nv,).
-        help: Torques taken over from the previous arm's deficit, shape (nv,).
-        deficit: ``required - tau``, shape (nv,).
-        saturated: Joints at their limit (in limit coordinates), shape (nv,) bool.
-        wrench_missing: Wrench each arm could not apply, shape (m, dim).
-        handed_on: That wrench at the next arm's tool, in T_i+1, shape (m, dim).
-        untransmitted: Deficit no later arm takes (the reference's ``Step.unmet``), (nv,).
-        condition: Condition number of each arm's task Jacobian, shape (m,); NaN
-            where not computed (:meth:`CompiledCascade.compute_flat`).
-        jacobian: Each arm's task Jacobian rows (dim, nv_i), row-major, concatenated.
-        squeeze: The tension the commanded squeeze realized, (n_members,) [N]
-            (meaningful where :attr:`squeezed`).
-        compiled: Whether the compiled kernel computed this step (False: the
-            reference did).
-        routed: Why the reference computed it: "" (it did not), or the reason
-            (see the module docstring).
-        squeezed: Whether a squeeze is commanded.
-        buffer: The float arrays' shared memory.
-    """
-
-    tau: np.ndarray
-    required: np.ndarray
-    zero_payload: np.ndarray
-    help: np.ndarray
-    deficit: np.ndarray
-    saturated: np.ndarray
-    wrench_missing: np.ndarray
-    handed_on: np.ndarray
-    untransmitted: np.ndarray
-    condition: np.ndarray
-    jacobian: np.ndarray
-    squeeze: np.ndarray
-    compiled: bool = True
-    routed: str = ""
-    squeezed: bool = False
-    buffer: np.ndarray | None = None
-
-    @classmethod
-    def zeros(cls, nv: int, m: int, dim: int, n_jacobian: int = 0,
-              n_members: int = 0) -> FlatStep:
-        """Zeroed outputs of a team of ``m`` arms with ``nv`` joint velocities in all."""
-        layout = flat_layout(nv, m, dim, n_jacobian, n_members)
-        buffer = np.zeros(layout["size"])
-        return cls(saturated=np.zeros(nv, bool), buffer=buffer, **views(buffer, layout))
-
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        """The arrays in the kernel's ``set_outputs`` order."""
-        return (self.tau, self.required, self.zero_payload, self.help, self.deficit,
-                self.saturated, self.wrench_missing.reshape(-1), self.handed_on.reshape(-1),
-                self.untransmitted, self.condition, self.jacobian, self.squeeze)
-
-
-def flat_layout(nv: int, m: int, dim: int, n_jacobian: int, n_members: int) -> dict:
-    """Offsets and shapes of :class:`FlatStep`'s float fields in its buffer."""
-    shapes = {"tau": (nv,), "required": (nv,), "zero_payload": (nv,), "help": (nv,),
-              "deficit": (nv,), "untransmitted": (nv,), "wrench_missing": (m, dim),
-              "handed_on": (m, dim), "condition": (m,), "jacobian": (n_jacobian,),
-              "squeeze": (n_members,)}
-    layout, offset = {}, 0
-    for name in _FLOAT_FIELDS:
-        size = int(np.prod(shapes[name]))
-        layout[name] = (offset, offset + size, shapes[name])
-        offset += size
-    layout["size"] = offset
-    return layout
-
-
-def views(buffer: np.ndarray, layout: dict) -> dict[str, np.ndarray]:
-    """The float fields of :class:`FlatStep` as views into ``buffer``."""
-    return {name: buffer[a:b].reshape(shape) for name, (a, b, shape) in
-            ((n, layout[n]) for n in _FLOAT_FIELDS)}
-
-
-class CompiledStep(Step):
-    """The :class:`~masterhelper.control.step.Step` of a compiled step: a copy of the
-    flat outputs; its per-arm :class:`ArmStep` objects (and, where the kernel left
-    them out, the condition numbers, from the kept Jacobians with the reference's
-    :func:`~masterhelper.control.step.condition_number`) are made on first access."""
-
-    def __init__(self, ctrl: CompiledCascade, buffer: np.ndarray, saturated: np.ndarray,
-                 squeeze: bool):
-        self._ctrl, self._buffer, self._saturated = ctrl, buffer, saturated
-        self._arms: list[ArmStep] | None = None
-        self.squeeze = self._field("squeeze") if squeeze else None
-
-    def _field(self, name: str) -> np.ndarray:
-        a, b, shape = self._ctrl.layout[name]
-        return self._buffer[a:b].reshape(shape)
-
-    @property
-    def arms(self) -> list[ArmStep]:  # type: ignore[override]
-        if self._arms is None:
-            f = views(self._buffer, self._ctrl.layout)
-            sat = self._saturated
-            arms = []
-            dim = self._ctrl.team.dim
-            for i, (s, j) in enumerate(zip(self._ctrl.v_slices, self._ctrl.j_slices)):
-                cond = float(f["condition"][i])
-                if cond != cond:  # NaN: not computed by the kernel
-                    cond = condition_number(f["jacobian"][j].reshape(dim, -1))
-                arms.append(ArmStep(tau=f["tau"][s], required=f["required"][s],
-                                    zero_payload=f["zero_payload"][s], help=f["help"][s],
-                                    deficit=f["deficit"][s], wrench_missing=f["wrench_missing"][i],
-                                    handed_on=f["handed_on"][i], saturated=sat[s],
-                                    untransmitted=f["untransmitted"][s], condition=cond))
-            self._arms = arms
-        return self._arms
-
-    @property
-    def unmet(self) -> list[np.ndarray]:  # type: ignore[override]
-        u = self._field("untransmitted")
-        return [u[s] for s in self._ctrl.v_slices]
-
-    @property
-    def torques(self) -> list[np.ndarray]:
-        tau = self._field("tau")
-        return [tau[s] for s in self._ctrl.v_slices]
-
-    @property
-    def unmet_norm(self) -> float:
-        return float(np.sqrt(sum(float(u @ u) for u in self.unmet)))
-
-    @property
-    def saturated(self) -> bool:  # type: ignore[override]
-        return bool(self._saturated.any())
-
-
 def arm_spec(model, arm, kp: float, kd: float, chain: np.ndarray | None,
              projected: bool):
     """The kernel's description of one arm (``_cascade.ArmSpec``).
@@ -258,7 +114,6 @@ class CompiledCascade(MasterHelperController):
     Attributes:
         out: The :class:`FlatStep` that :meth:`compute_flat` fills.
         q_slices, v_slices: Arm i's part of the flat configuration and velocity.
-        j_slices: Arm i's part of :attr:`FlatStep.jacobian`.
     """
 
     def __init__(self, team: Team, kp: float | Sequence[float] = 100.0,
@@ -284,13 +139,12 @@ class CompiledCascade(MasterHelperController):
                                         self.max_condition, self.mode == "master-only")
         self._floor = None
         self.nq, self.nv = self._kernel.nq, self._kernel.nv
-        self.q_slices, self.v_slices, self.j_slices = [], [], []
-        q0 = v0 = j0 = 0
+        self.q_slices, self.v_slices = [], []
+        q0 = v0 = 0
         for a in arms:
             self.q_slices.append(slice(q0, q0 + a.nq))
             self.v_slices.append(slice(v0, v0 + a.nv))
-            self.j_slices.append(slice(j0, j0 + team.dim * a.nv))
-            q0, v0, j0 = q0 + a.nq, v0 + a.nv, j0 + team.dim * a.nv
+            q0, v0 = q0 + a.nq, v0 + a.nv
         self._bind(0)
 
     def _bind(self, n_members: int) -> None:
@@ -369,7 +223,8 @@ class CompiledCascade(MasterHelperController):
 
     def step_from(self, flat: FlatStep) -> CompiledStep:
         """A :class:`~masterhelper.control.step.Step` from flat outputs (copied)."""
-        return CompiledStep(self, flat.buffer.copy(), flat.saturated.copy(), flat.squeezed)
+        return CompiledStep(self.layout, self.v_slices, self.team.dim, flat.buffer.copy(),
+                            flat.saturated.copy(), flat.squeezed)
 
     def floor(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> float:
         """Benchmark floor: per arm one rnea and one ``computeFrameJacobian`` (LOCAL)

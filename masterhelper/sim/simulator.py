@@ -96,7 +96,7 @@ class Simulator:
         if compiled:  # the reference's samples side by side, one row per instant
             Q_d, V_d, A_d = (np.ascontiguousarray(np.concatenate([x[i] for i in range(m)], axis=1))
                              for x in (ref.q, ref.v, ref.a))
-        qs_, vs_ = rec.q_slices, rec.v_slices
+        vs_ = rec.v_slices
         stop_reason = ""
         controller_time = 0.0
         qs, vs = plant.measure()
