@@ -732,6 +732,8 @@ void register_cascade(nb::module_ &mod) {
 
 }  // namespace mh
 
+void register_ik(nanobind::module_ &m);  // src/ik.cpp
+
 NB_MODULE(_cascade, mod) {
   mod.doc() =
       "The master-helper cascade in one compiled call per control step, and the closed "
@@ -745,4 +747,5 @@ NB_MODULE(_cascade, mod) {
           mh::nb::arg("n"), mh::nb::arg("q_out").noconvert(), mh::nb::arg("v_out").noconvert(),
           mh::nb::arg("lambda_mean").noconvert(),
           "The closed chain's sub-steps for one control period (see Simulator.run).");
+  register_ik(mod);
 }

@@ -78,6 +78,16 @@ class Log:
     #: steps, how many of them the reference computed, and why (reason -> count);
     #: None for the others.
     compiled: dict | None = None
+    #: Per arm, :attr:`ArmStep.handed_on`: the wrench arm i hands on, at the next
+    #: arm's tool in T_i+1, task rows, shape (N, dim) [N; N m] (zeros for the last arm).
+    handed_on: list = field(default_factory=list)
+    #: The object's pose error ``log6(ref^-1 pose)`` (LOCAL, [linear; angular]) that
+    #: ``position_error`` / ``orientation_error`` are the norms of, shape (N, 6) [m; rad].
+    object_error: np.ndarray | None = None
+    #: Sensor readings next to their truths (``sensor/<name>/reading``, ``/true``) and
+    #: the object feedback's error and correction (``object_feedback/...``), by name,
+    #: one row per step (:mod:`masterhelper.sim.sensors`); empty without them.
+    sensors: dict = field(default_factory=dict)
 
 
 class Recorder:
@@ -107,6 +117,8 @@ class Recorder:
         self.required, self.zero_payload, self.deficit = z((N, nv)), z((N, nv)), z((N, nv))
         self.untransmitted = z((N, nv))
         self.saturated = z((N, nv), bool)
+        self.handed_on = z((N, m, team.dim))
+        self.err = z((N, 6))
         self.pos_err, self.rot_err = z(N), z(N)
         self.res_p, self.res_r = z(N), z(N)
         self.wrenches = z((N, m, team.dim))
@@ -130,6 +142,7 @@ class Recorder:
         self.tau[k], self.required[k] = out.tau, out.required
         self.zero_payload[k], self.deficit[k] = out.zero_payload, out.deficit
         self.untransmitted[k], self.saturated[k] = out.untransmitted, out.saturated
+        self.handed_on[k] = out.handed_on
         self.applied[k] = applied
         if out.squeezed:
             self.squeeze[k] = out.squeeze
@@ -147,6 +160,7 @@ class Recorder:
         self.zero_payload[k] = cat([s.zero_payload for s in arms])
         self.deficit[k] = cat([s.deficit for s in arms])
         self.saturated[k] = cat([s.saturated for s in arms])
+        self.handed_on[k] = [s.handed_on for s in arms]
         self.untransmitted[k] = cat(step.unmet)
         self.applied[k] = cat(applied)
         if step.squeeze is not None:
@@ -154,6 +168,7 @@ class Recorder:
         self._add_common(k, err, res_p, res_r, wrenches, fi, ti, pose)
 
     def _add_common(self, k, err, res_p, res_r, wrenches, fi, ti, pose) -> None:
+        self.err[k] = err
         self.pos_err[k] = np.linalg.norm(err[:3])
         self.rot_err[k] = np.linalg.norm(err[3:])
         self.res_p[k], self.res_r[k] = res_p, res_r
@@ -191,7 +206,10 @@ class Recorder:
                    force_imbalance=self.fi[:n], torque_imbalance=self.ti[:n],
                    unmet=self._unmet(n), object_poses=self.poses[:n], complete=complete,
                    stop_reason=stop_reason, tensions=self._tensions(n),
-                   squeeze=self.squeeze[:n], members=self._members())
+                   squeeze=self.squeeze[:n], members=self._members(),
+                   handed_on=[np.ascontiguousarray(self.handed_on[:n, i])
+                              for i in range(self.team.m)],
+                   object_error=self.err[:n])
 
     def _tensions(self, n: int) -> np.ndarray:
         if self.linkage is None:

@@ -29,6 +29,7 @@ from ..motion.planning import Reference
 from .log import Log, Recorder, load_share_norms
 from .plant import Plant
 from .sensor import Sensor
+from .sensors import SensorSuite
 
 
 class Simulator:
@@ -43,11 +44,16 @@ class Simulator:
         max_residual: A tool–grasp gap above this [m] stops the run.
         sensor: What the controller reads of the plant's state (noise, delay); the
             state itself if None.
+        sensors: The scenario's other sensors (object pose, wrist F/T), read once per
+            step (:mod:`masterhelper.sim.sensors`); none if None.
+        object_feedback: An outer loop that corrects each step's reference from the
+            sensors' readings (:mod:`masterhelper.control.object_feedback`); none if None.
     """
 
     def __init__(self, plant: Plant, controller: Allocator,
                  control_dt: float, sim_dt: float, max_residual: float = 1e-2,
-                 sensor: Sensor | None = None):
+                 sensor: Sensor | None = None, sensors: SensorSuite | None = None,
+                 object_feedback=None):
         if not (control_dt > 0 and sim_dt > 0):
             raise InvalidValue("simulation.dt", (control_dt, sim_dt), "time steps must be > 0 s")
         ratio = control_dt / sim_dt
@@ -59,9 +65,12 @@ class Simulator:
         self.substeps = int(round(ratio))
         self.max_residual = float(max_residual)
         self.sensor = sensor if sensor is not None and not sensor.exact else None
+        self.sensors, self.object_feedback = sensors, object_feedback
+        if sensors is not None:
+            sensors.check_plant(plant)
 
     def run(self, ref: Reference, progress: Callable[[int, int], None] | None = None,
-            should_stop: Callable[[], bool] | None = None) -> Log:
+            should_stop: Callable[[], bool] | None = None, reset: bool = True) -> Log:
         """Simulate from the reference's first sample to its last.
 
         Row k of the log is the control step from ``t[k]`` to ``t[k] + control_dt``:
@@ -75,6 +84,8 @@ class Simulator:
             ref: Reference sampled at the control period.
             progress: Called as ``progress(k, N)`` now and then.
             should_stop: Polled each step; True ends the run early (log marked incomplete).
+            reset: Put the plant on the reference's first sample first (False: go on
+                from where it is, e.g. after a settle, :mod:`masterhelper.sim.settle`).
 
         Returns:
             The :class:`Log`; ``complete`` is False if the run was stopped.
@@ -87,8 +98,12 @@ class Simulator:
         team = ctrl.team
         N = len(ref.times)
         m = team.m
-        plant.reset([ref.q[i][0] for i in range(m)], [ref.v[i][0] for i in range(m)],
-                    ref.object_poses[0], ref.object_twists[0])
+        if reset:
+            plant.reset([ref.q[i][0] for i in range(m)], [ref.v[i][0] for i in range(m)],
+                        ref.object_poses[0], ref.object_twists[0])
+        outer = [x for x in (self.sensors, self.object_feedback) if x is not None]
+        for x in outer:
+            x.begin()
         steps = N - 1
         rec = Recorder(team, steps)
         compiled = isinstance(ctrl, CompiledCascade)
@@ -104,17 +119,27 @@ class Simulator:
         for k in range(steps):
             t = float(ref.times[k])
             read_q, read_v = (qs, vs) if self.sensor is None else self.sensor.read(qs, vs)
+            if outer or not compiled:
+                sample = ReferenceSample.of(ref, k)
+                state = TeamState(team, read_q, read_v)
+            if outer:  # the sensors' readings, and the outer loop on them
+                readings = self.sensors.read(plant) if self.sensors is not None else {}
+                if self.object_feedback is not None:
+                    sample = self.object_feedback.correct(state, sample, ref.object_poses[k],
+                                                          readings["object_pose"])
+            if compiled:
+                q_d, v_d, a_d = ((Q_d[k], V_d[k], A_d[k]) if not outer else
+                                 (cat(sample.q), cat(sample.v), cat(sample.a)))
             tic = perf_counter()
             try:
                 if compiled:
-                    out = ctrl.compute_flat(cat(read_q), cat(read_v), Q_d[k], V_d[k], A_d[k])
+                    out = ctrl.compute_flat(cat(read_q), cat(read_v), q_d, v_d, a_d)
                     if not out.compiled:
                         routed[out.routed] = routed.get(out.routed, 0) + 1
                     tau = out.tau
                     torques = [tau[s] for s in vs_]
                 else:
-                    sample = ReferenceSample.of(ref, k)
-                    step = ctrl.allocate(TeamState(team, read_q, read_v), sample)
+                    step = ctrl.allocate(state, sample)
                     torques = step.torques
                     tau = cat(torques)
             except MasterHelperError as exc:  # e.g. an infeasible QP allocation
@@ -133,7 +158,7 @@ class Simulator:
             err = pin.log6(ref.object_poses[k + 1].actInv(pose)).vector
             fi, ti = load_share_norms(team, adv.wrenches)
             if compiled:
-                rec.add_flat(k, t, cat(qs), cat(vs), Q_d[k], out, err, adv.residual_position,
+                rec.add_flat(k, t, cat(qs), cat(vs), q_d, out, err, adv.residual_position,
                              adv.residual_orientation, adv.wrenches, fi, ti, pose,
                              cat(adv.applied))
             else:
@@ -155,4 +180,6 @@ class Simulator:
         if compiled:
             log.compiled = {"steps": rec.filled, "routed": sum(routed.values()),
                             "routed_reasons": dict(sorted(routed.items()))}
+        for x in outer:
+            log.sensors.update(x.arrays(len(log.t)))
         return log
