@@ -198,9 +198,14 @@ class Timer:
         if len(self.samples) < self.max_samples:
             self.samples.append(_batch(self.fn, self.args, self.k))
 
+    #: How the samples are summarised: "median", or "min" (the fastest batch: on a
+    #: machine loaded by others, the closest to the unloaded time).
+    statistic = "median"
+
     @property
     def median_us(self) -> float:
-        return float(np.median(self.samples)) / 1e3
+        reduce = np.min if Timer.statistic == "min" else np.median
+        return float(reduce(self.samples)) / 1e3
 
 
 def measure(timers: list[Timer], repeats: int) -> dict[str, float]:
@@ -367,7 +372,12 @@ def main(argv=None) -> int:
                         help="markdown table (default: next to --json, .md)")
     parser.add_argument("--repeats", type=int, default=31,
                         help="timing samples per number, at most (default: %(default)s)")
+    parser.add_argument("--min", action="store_true",
+                        help="report each column's fastest batch instead of the median "
+                             "(a machine loaded by others)")
     args = parser.parse_args(argv)
+    if args.min:
+        Timer.statistic = "min"
     if any(m < 1 for m in args.arms):
         parser.error("--arms: every team size must be >= 1")
     if args.repeats < 1:
