@@ -439,7 +439,8 @@ def test_compiled_run_gives_the_python_run(name, tol, overrides):
     for i in range(sc.team.m):
         for name_ in ("q", "v", "tau", "required", "deficit", "applied", "tau_limited"):
             x, y = getattr(log, name_)[i], getattr(reference, name_)[i]
-            scale = 1.0 if name_ in ("q", "v") else np.abs(y).max()
+            # Torques relative to the arm's largest required torque (as assert_same).
+            scale = 1.0 if name_ in ("q", "v") else np.abs(reference.required[i]).max()
             np.testing.assert_allclose(x, y, rtol=0, atol=tol * max(scale, np.abs(y).max()),
                                        err_msg=f"{name_}[{i}]")
         np.testing.assert_array_equal(log.saturated[i], reference.saturated[i])
