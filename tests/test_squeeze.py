@@ -157,7 +157,7 @@ def test_zero_squeeze_is_no_squeeze(ur5_pair):
 
 def test_compiled_cascade_takes_the_squeeze_as_the_reference():
     """The default cascade is the compiled one; with a squeeze its steps are the
-    reference's (one implementation of the squeeze). At this state of ur5_ring
+    reference's (the kernel computes the squeeze as the reference does). At this state of ur5_ring
     five of the six arms are at a limit and no internal moments keep the squeeze
     clear of them: the step reports the tensions it realized instead."""
     sc = scenario.load(ROOT / "scenarios" / "ur5_ring.toml",
@@ -176,5 +176,5 @@ def test_compiled_cascade_takes_the_squeeze_as_the_reference():
     np.testing.assert_allclose(a.squeeze, b.squeeze, rtol=0, atol=1e-9)
     assert np.abs(a.squeeze - (-15.0)).max() > 1.0
     # Without the squeeze the compiled kernel's own step differs from it.
-    plain = fast.compute(state.q, state.v, *([x[3] for x in y] for y in (ref.q, ref.v, ref.a)))
+    plain = make_controller(team, "master-helper").allocate(state, ReferenceSample.of(ref, 3))
     assert max(np.abs(x - y).max() for x, y in zip(plain.torques, a.torques)) > 1e-3
