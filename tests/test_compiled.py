@@ -435,7 +435,7 @@ def test_compiled_run_gives_the_python_run(name, tol, overrides):
                           max_residual=sc.max_residual,
                           sensor=make_sensor(sc.team, sc.plant)).run(ref)
     assert log.complete and reference.complete and len(log.t) == len(reference.t) == cut - 1
-    assert reference.compiled is None
+    assert reference.compiled["steps"] == 0  # the reference controller: nothing compiled
     for i in range(sc.team.m):
         for name_ in ("q", "v", "tau", "required", "deficit", "applied", "tau_limited"):
             x, y = getattr(log, name_)[i], getattr(reference, name_)[i]
@@ -462,4 +462,4 @@ def test_run_summary_counts_the_compiled_steps(tmp_path):
     assert result.summary["compiled"] == {"steps": len(result.log.t), "routed": 0,
                                           "routed_reasons": {}}
     qp = run(sc, tmp_path / "qp", allocator="qp", plots=False, replay=False)
-    assert "compiled" not in qp.summary
+    assert qp.summary["compiled"] == {"steps": 0, "routed": 0, "routed_reasons": {}}

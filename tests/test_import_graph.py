@@ -16,9 +16,8 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "masterhelper"
 
-#: Cycles another branch removes (the choice of the compiled cascade moves into
-#: the factory); empty this set once that branch has landed.
-KNOWN = {frozenset({"masterhelper.control.cascade", "masterhelper.control.compiled"})}
+#: Cycles allowed: none.
+KNOWN: set[frozenset] = set()
 
 
 def module_name(path: Path) -> str:

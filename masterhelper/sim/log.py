@@ -74,9 +74,9 @@ class Log:
     squeeze: np.ndarray | None = None
     #: Member names, e.g. ``"master-helper"``, in the columns' order.
     members: list = field(default_factory=list)
-    #: For a compiled controller, ``{"steps", "routed", "routed_reasons"}``: control
-    #: steps, how many of them the reference computed, and why (reason -> count);
-    #: None for the others.
+    #: ``{"steps", "routed", "routed_reasons"}``: control steps the compiled cascade
+    #: computed (0 for another allocator), how many of them its Python reference
+    #: computed instead, and why (reason -> count); None for a log not from a run.
     compiled: dict | None = None
     #: Per arm, :attr:`ArmStep.handed_on`: the wrench arm i hands on, at the next
     #: arm's tool in T_i+1, task rows, shape (N, dim) [N; N m] (zeros for the last arm).

@@ -177,9 +177,10 @@ class Simulator:
                 progress(k + 1, steps)
         log = rec.finish(rec.filled, complete=not stop_reason, stop_reason=stop_reason)
         log.controller_seconds = controller_time
-        if compiled:
-            log.compiled = {"steps": rec.filled, "routed": sum(routed.values()),
-                            "routed_reasons": dict(sorted(routed.items()))}
+        # Every run says it (a sweep's rows keep one set of columns): an allocator
+        # that is not the compiled cascade computed no step in C++.
+        log.compiled = {"steps": rec.filled if compiled else 0, "routed": sum(routed.values()),
+                        "routed_reasons": dict(sorted(routed.items()))}
         for x in outer:
             log.sensors.update(x.arrays(len(log.t)))
         return log
