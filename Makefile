@@ -14,7 +14,7 @@ setup: $(STAMP)
 # `make setup` after a C++ or CMake change rebuilds it incrementally (only what
 # changed; no build isolation, so the build requirements of pyproject.toml are
 # installed into the venv first).
-$(STAMP): pyproject.toml CMakeLists.txt $(wildcard src/*.cpp)
+$(STAMP): pyproject.toml CMakeLists.txt $(wildcard src/*.cpp) $(wildcard src/*.hpp)
 	@command -v c++ >/dev/null 2>&1 && command -v cmake >/dev/null 2>&1 || \
 	  { echo "masterhelper builds a C++17 extension: install a C++ compiler and CMake >= 3.18 (Debian/Ubuntu: apt-get install g++ cmake)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)

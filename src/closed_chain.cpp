@@ -28,6 +28,8 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
+#include "kernel.hpp"
+
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
 
@@ -48,21 +50,12 @@ using ConstraintModels = pinocchio::RigidConstraintModelVector;
 using ConstraintDatas = pinocchio::RigidConstraintDataVector;
 using Settings = pinocchio::ProximalSettingsTpl<double>;
 
-using InVec = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using OutVec = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using InMatrix = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-using InIndex = nb::ndarray<const int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-
-template <class T>
-T &extract_ref(nb::handle h, const char *what) {
-  boost::python::extract<T &> ex(h.ptr());
-  if (!ex.check())
-    throw nb::type_error(
-        (std::string(what) + ": expected the pinocchio object (is `import pinocchio` done, "
-                             "and is masterhelper built against this pin version?)")
-            .c_str());
-  return ex();
-}
+// The boundary's array types and pinocchio objects by reference: kernel.hpp's.
+using mh::extract_ref;
+using mh::InIndex;
+using mh::InMatrix;
+using mh::InVec;
+using mh::OutVec;
 
 // The chain's Python objects, checked against each other and the state's sizes.
 struct Chain {

@@ -25,6 +25,8 @@
 
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+
+#include "kernel.hpp"
 #include <nanobind/stl/tuple.h>
 
 #include <Eigen/Dense>
@@ -52,10 +54,10 @@ using Matrix6 = Eigen::Matrix<double, 6, 6>;
 using Matrix3R = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
 using Matrix4R = Eigen::Matrix<double, 4, 4, Eigen::RowMajor>;
 
-using InVec = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using InMatrix = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using mh::InIndex;  // the boundary's array types: kernel.hpp's, and two of its own
+using mh::InMatrix;
+using mh::InVec;
 using InCube = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
-using InIndex = nb::ndarray<const int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using OutMatrix = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 
 //: numpy.linalg.pinv's default cut-off, relative to the largest singular value.
