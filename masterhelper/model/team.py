@@ -169,13 +169,13 @@ class Team:
 
         Args:
             wrenches: Each arm's wrench on the object at its tool, in T_i, task
-                rows, shape (m, dim) [N; N m].
+                rows, shape (..., m, dim) [N; N m] (leading axes: e.g. time).
 
         Returns:
-            The internal part of each arm's wrench, in O, shape (m, dim).
+            The internal part of each arm's wrench, in O, shape (..., m, dim).
         """
-        in_object = np.einsum("mij,mj->mi", self.grasp_duals, wrenches)
-        return in_object - in_object.mean(axis=0)
+        in_object = np.einsum("mij,...mj->...mi", self.grasp_duals, wrenches)
+        return in_object - in_object.mean(axis=-2, keepdims=True)
 
     # --------------------------------------------------- augmented model
     def augmented_model(self, index: int = 0) -> pin.Model:

@@ -31,7 +31,7 @@ from ..control.state import ReferenceSample, TeamState
 from ..errors import MasterHelperError
 from ..model.team import Team
 from ..motion.planning import Reference
-from ..sim.log import Log, Recorder, load_share_norms
+from ..sim.log import Log, Recorder
 from .topics import ArmTopics, JointMap
 
 #: Measurements beyond joint states that a controller may ask for in its
@@ -293,11 +293,10 @@ class ControlSession:
         res_r = max((float(np.linalg.norm(g[3:])) for g in gaps), default=0.0)
         wrenches = self.extra.get("wrench")
         wrenches = self._zero_wrench if wrenches is None else np.asarray(wrenches)
-        fi, ti = load_share_norms(team, wrenches)
         applied = [r.effort if r.effort is not None else s.tau
                    for r, s in zip(self.latest, step.arms)]
         self.rec.add(self.rec.filled, float(self.ref.times[k]), qs, vs, sample.q, step, err,
-                     res_p, res_r, wrenches, fi, ti, pose, applied)
+                     res_p, res_r, wrenches, pose, applied)
 
     def safe_action(self) -> list[np.ndarray]:
         """Gravity hold at the last valid configuration, or zero effort without one."""

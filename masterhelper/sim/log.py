@@ -12,13 +12,20 @@ from ..model.linkage import VirtualLinkage
 from ..model.team import Team
 
 
-def load_share_norms(team: Team, wrenches: np.ndarray) -> tuple[float, float]:
+def load_share_norms(team: Team, wrenches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Largest departure from equal load shares, force [N] and torque [N m], over
     the arms (:meth:`Team.internal_wrench`: each arm's wrench at O minus an equal
-    share of the net; it counts unequal sharing, not squeezing)."""
+    share of the net; it counts unequal sharing, not squeezing).
+
+    Args:
+        wrenches: Shape (..., m, dim), e.g. a log's (N, m, dim).
+
+    Returns:
+        ``(force, torque)``, each of shape ``wrenches.shape[:-2]``.
+    """
     internal = team.internal_wrench(wrenches)
-    return (float(np.linalg.norm(internal[:, team.force_rows], axis=1).max()),
-            float(np.linalg.norm(internal[:, team.torque_rows], axis=1).max()))
+    return (np.linalg.norm(internal[..., team.force_rows], axis=-1).max(axis=-1),
+            np.linalg.norm(internal[..., team.torque_rows], axis=-1).max(axis=-1))
 
 
 def team_linkage(team: Team) -> VirtualLinkage | None:
@@ -125,7 +132,6 @@ class Recorder:
         self.pos_err, self.rot_err = z(N), z(N)
         self.res_p, self.res_r = z(N), z(N)
         self.wrenches = z((N, m, team.dim))
-        self.fi, self.ti = z(N), z(N)
         self.poses = z((N, 4, 4))
         self.linkage = team_linkage(team)
         n_members = self.linkage.n_members if self.linkage is not None else 0
@@ -134,7 +140,7 @@ class Recorder:
 
     def add_flat(self, k: int, t: float, q: np.ndarray, v: np.ndarray, q_d: np.ndarray,
                  out, err: np.ndarray, res_p: float, res_r: float, wrenches: np.ndarray,
-                 fi: float, ti: float, pose, applied: np.ndarray) -> None:
+                 pose, applied: np.ndarray) -> None:
         """Row k from flat arrays: the measured ``q`` (nq,), ``v`` (nv,), the reference
         ``q_d`` (nq,), the controller's outputs ``out`` (``tau``, ``required``,
         ``zero_payload``, ``deficit``, ``saturated``, ``untransmitted`` (nv,), and
@@ -149,10 +155,9 @@ class Recorder:
         self.applied[k] = applied
         if out.squeezed:
             self.squeeze[k] = out.squeeze
-        self._add_common(k, err, res_p, res_r, wrenches, fi, ti, pose)
+        self._add_common(k, err, res_p, res_r, wrenches, pose)
 
-    def add(self, k, t, qs, vs, q_d, step: Step, err, res_p, res_r, wrenches, fi, ti, pose,
-            applied):
+    def add(self, k, t, qs, vs, q_d, step: Step, err, res_p, res_r, wrenches, pose, applied):
         """Row k from per-arm lists and a :class:`~masterhelper.control.step.Step`."""
         self.t[k] = t
         cat = np.concatenate
@@ -168,15 +173,14 @@ class Recorder:
         self.applied[k] = cat(applied)
         if step.squeeze is not None:
             self.squeeze[k] = step.squeeze
-        self._add_common(k, err, res_p, res_r, wrenches, fi, ti, pose)
+        self._add_common(k, err, res_p, res_r, wrenches, pose)
 
-    def _add_common(self, k, err, res_p, res_r, wrenches, fi, ti, pose) -> None:
+    def _add_common(self, k, err, res_p, res_r, wrenches, pose) -> None:
         self.err[k] = err
         self.pos_err[k] = np.linalg.norm(err[:3])
         self.rot_err[k] = np.linalg.norm(err[3:])
         self.res_p[k], self.res_r[k] = res_p, res_r
         self.wrenches[k] = wrenches
-        self.fi[k], self.ti[k] = fi, ti
         self.poses[k] = pose.homogeneous
         self.filled = k + 1
 
@@ -192,6 +196,8 @@ class Recorder:
         return np.sqrt(total)
 
     def finish(self, n: int, complete: bool, stop_reason: str) -> Log:
+        # Load-share norms of every row at once (not per step in the control loop).
+        fi, ti = load_share_norms(self.team, self.wrenches[:n])
         qs, vs = self.q_slices, self.v_slices
         tau, required = self._per_arm(self.tau, vs, n), self._per_arm(self.required, vs, n)
         arms = self.team.arms
@@ -206,7 +212,7 @@ class Recorder:
                    position_error=self.pos_err[:n],
                    orientation_error=self.rot_err[:n], residual_position=self.res_p[:n],
                    residual_orientation=self.res_r[:n], wrenches=self.wrenches[:n],
-                   force_imbalance=self.fi[:n], torque_imbalance=self.ti[:n],
+                   force_imbalance=fi, torque_imbalance=ti,
                    unmet=self._unmet(n), object_poses=self.poses[:n], complete=complete,
                    stop_reason=stop_reason, tensions=self._tensions(n),
                    squeeze=self.squeeze[:n], members=self._members(),

@@ -26,7 +26,7 @@ from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InvalidValue, MasterHelperError
 from ..motion.planning import Reference
-from .log import Log, Recorder, load_share_norms
+from .log import Log, Recorder
 from .plant import Plant
 from .sensor import Sensor
 from .sensors import SensorSuite
@@ -156,14 +156,12 @@ class Simulator:
                 break
             pose = plant.object_pose()
             err = pin.log6(ref.object_poses[k + 1].actInv(pose)).vector
-            fi, ti = load_share_norms(team, adv.wrenches)
             if compiled:
                 rec.add_flat(k, t, cat(qs), cat(vs), q_d, out, err, adv.residual_position,
-                             adv.residual_orientation, adv.wrenches, fi, ti, pose,
-                             cat(adv.applied))
+                             adv.residual_orientation, adv.wrenches, pose, cat(adv.applied))
             else:
                 rec.add(k, t, qs, vs, sample.q, step, err, adv.residual_position,
-                        adv.residual_orientation, adv.wrenches, fi, ti, pose, adv.applied)
+                        adv.residual_orientation, adv.wrenches, pose, adv.applied)
             qs, vs = q_next, v_next  # the next step's measurement: measured once
             if adv.residual_position > self.max_residual:
                 stop_reason = (f"t = {t + self.control_dt:.4g} s: constraint residual "
