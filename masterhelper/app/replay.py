@@ -130,8 +130,13 @@ def play_run_live(views: Sequence[RunView], *, fps: float | None = None,
     scene, stories = _compose(views, fps)
     title = title or " vs ".join(dict.fromkeys(v.name for v in views))
     page = live_page(page_data(scene.key_times, stories, scene.span, title), title)
-    server, vis = _serve(scene, stories, [v.team.payload.shape for v in views],
-                         pages={"/replay/": page})
+    server, _ = _serve(scene, stories, [v.team.payload.shape for v in views],
+                       pages={"/replay/": page})
+    return _live_url(server, open_browser)
+
+
+def _live_url(server, open_browser: bool) -> str:
+    """Keep a live server until :func:`stop_live`; its overlay page's URL (opened if asked)."""
     with _LIVE_LOCK:
         _LIVE.append(server)
     url = server.web_url.rstrip("/").rsplit("/static", 1)[0] + "/replay/"
@@ -224,15 +229,8 @@ def play_live(
     scene = build_scene(arms, payload_shape, times, arm_configurations, payload_placements, fps)
     title = "masterhelper replay"
     page = live_page(page_data(scene.key_times, [], scene.span, title), title)
-    server, vis = _serve(scene, [], [], pages={"/replay/": page})
-    with _LIVE_LOCK:
-        _LIVE.append(server)
-    url = server.web_url.rstrip("/").rsplit("/static", 1)[0] + "/replay/"
-    if open_browser:
-        import webbrowser
-
-        webbrowser.open(url)
-    return url
+    server, _ = _serve(scene, [], [], pages={"/replay/": page})
+    return _live_url(server, open_browser)
 
 
 def _compose(views: Sequence[RunView], fps) -> tuple:
