@@ -29,8 +29,11 @@ demo: $(STAMP)
 # On every core (pytest-xdist), a test file's tests on one worker (--dist loadfile), so
 # that a module-scoped fixture (a simulated run, a Dask cluster, the built wheel) is
 # built once.
+# The ROS 2 tests run real-time loops (two processes at 1 kHz): alone, after the
+# parallel suite, so that its workers do not take their cores.
 test: $(STAMP)
-	$(PY) -m pytest -q -n auto --dist loadfile
+	$(PY) -m pytest -q -n auto --dist loadfile --ignore tests/test_ros2.py
+	$(PY) -m pytest -q tests/test_ros2.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check masterhelper tests benchmarks robots
