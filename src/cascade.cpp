@@ -3,8 +3,8 @@
 // sub-step loop in one call per control period.
 //
 // The specification is masterhelper/control/cascade.py
-// (MasterHelperController.allocate, with the squeeze of Allocator.apply_squeeze in
-// control/allocator.py); src/README.md maps every function here to its Python
+// (MasterHelperController.allocate, with the squeeze of Squeezing.apply_squeeze in
+// control/squeeze.py); src/README.md maps every function here to its Python
 // counterpart. This file computes the same numbers, to round-off, on the same
 // pin.Model objects (taken from Python through the pin wheel's own boost::python
 // converters); masterhelper/control/compiled.py is its Python side. All dynamics
@@ -237,24 +237,40 @@ class Cascade {
     bound_ = true;
   }
 
-  // The commanded squeeze (Allocator.set_squeeze): F, the pure member forces
-  // (m, dim); E, the free null-space directions (n_free, m dim) row k = E[k]
-  // raveled; T, the tension rows of the linkage's D (n_members, m dim).
-  void set_squeeze(const RowMatrixXd &F, const RowMatrixXd &E, const RowMatrixXd &T,
-                   double margin, double accuracy) {
+  // The commanded squeeze (Squeezing.set_squeeze): target, the tensions every
+  // step makes the model's (n_members,); P, the pure member forces of a unit
+  // tension of each member (n_members, m dim), row k raveled (m, dim); E, the free
+  // null-space directions (n_free, m dim), row k = E[k] raveled; T, the tension
+  // rows of the linkage's D (n_members, m dim); payload, the dynamic parameters
+  // of the payload at the master's tool joint (10,) (payload_wrench_at_tool).
+  void set_squeeze(const VectorXd &target, const RowMatrixXd &P, const RowMatrixXd &E,
+                   const RowMatrixXd &T, const VectorXd &payload, double margin,
+                   double accuracy) {
     const int m = static_cast<int>(arms_.size());
-    if (F.rows() != m || F.cols() != dim_)
-      throw std::invalid_argument("squeeze F: expected shape (m, dim)");
-    if ((E.rows() && E.cols() != m * dim_) || T.cols() != m * dim_)
-      throw std::invalid_argument("squeeze E, T: expected m dim columns");
-    if (static_cast<size_t>(T.rows()) != squeeze_size_)
-      throw std::invalid_argument("squeeze T: one row per squeeze output expected");
-    F_ = F;
+    if ((E.rows() && E.cols() != m * dim_) || T.cols() != m * dim_ || P.cols() != m * dim_)
+      throw std::invalid_argument("squeeze P, E, T: expected m dim columns");
+    if (static_cast<size_t>(T.rows()) != squeeze_size_ ||
+        static_cast<size_t>(P.rows()) != squeeze_size_ ||
+        static_cast<size_t>(target.size()) != squeeze_size_)
+      throw std::invalid_argument("squeeze target, P, T: one per squeeze output expected");
+    if (payload.size() != 10)
+      throw std::invalid_argument("squeeze payload: 10 dynamic parameters expected");
+    target_ = target;
+    P_ = P;
     E_ = E;
     T_ = T;
+    payload_ = pinocchio::Inertia::FromDynamicParameters(payload);
+    F_.setZero(m, dim_);
     margin_ = margin;
     accuracy_ = accuracy;
     squeeze_ = true;
+  }
+  // Squeezing.retarget_squeeze: the tensions the next steps make the model's.
+  void retarget(const VectorXd &target) {
+    if (!squeeze_) throw std::runtime_error("retarget: no squeeze commanded");
+    if (target.size() != target_.size())
+      throw std::invalid_argument("retarget: one tension per member expected");
+    target_ = target;
   }
   void clear_squeeze() { squeeze_ = false; }
 
@@ -494,11 +510,29 @@ class Cascade {
   }
 
   // ----------------------------------------------------------- the squeeze
-  // Allocator.apply_squeeze around the plain pass just made: the squeeze's
-  // wrenches (Allocator.squeeze_wrenches), the pass again with J_held^T s_i added,
-  // and the tension realized (Allocator.realized_squeeze).
+  // Squeezing.apply_squeeze around the plain pass just made: the plain pass's own
+  // tensions (Squeezing.own_wrenches, the master's payload from
+  // payload_wrench_at_tool), the squeeze's wrenches replacing them by the target
+  // (Squeezing.squeeze_wrenches), the pass again with J_held^T s_i added, and the
+  // model's tension (t_own + Squeezing.realized_squeeze).
   int squeeze(double hold, bool with_condition) {
     const int m = static_cast<int>(arms_.size());
+    VectorXd F_own(m * dim_);
+    for (int i = 0; i < m; ++i) {
+      ArmKernel &arm = arms_[i];
+      arm.tmp = arm.tau - arm.own;
+      auto out = F_own.segment(i * dim_, dim_);
+      if (!wrench_of(arm, arm.J, out)) return kSqueeze;
+      if (i == 0) {
+        const pinocchio::Force f = payload_ * arm.data.a_gf[arm.joint_id] +
+                                   payload_.vxiv(arm.data.v[arm.joint_id]);
+        const auto at_tool = arm.model.frames[arm.frame_id].placement.actInv(f).toVector();
+        for (int r = 0; r < dim_; ++r) out[r] += at_tool[rows_[r]];
+      }
+    }
+    const VectorXd t_own = T_ * F_own;
+    const VectorXd delta = target_ - t_own;
+    Eigen::Map<VectorXd>(F_.data(), m * dim_) = P_.transpose() * delta;
     for (ArmKernel &arm : arms_) {
       arm.required_plain = arm.required;
       arm.tau_plain = arm.tau;
@@ -524,26 +558,35 @@ class Cascade {
     }
     int status = pass(true, with_condition);
     if (status != kDone) return status;
-    // Realized: dF_i = lstsq(J_held_i^T, tau_i - tau_plain_i); tensions = T dF.
+    // Added: dF_i = lstsq(J_held_i^T, tau_i - tau_plain_i); tensions t_own + T dF.
     VectorXd dF(m * dim_);
     for (int i = 0; i < m; ++i) {
       ArmKernel &arm = arms_[i];
       arm.tmp = arm.tau - arm.tau_plain;
       auto out = dF.segment(i * dim_, dim_);
-      if (arm.nv == dim_) {
-        arm.lu.compute(arm.J_held.transpose());
-        arm.inverse = arm.lu.inverse();
-        if (!(arm.J_held.norm() * arm.inverse.norm() <= kLuCondition)) return kSqueeze;
-        out = arm.lu.solve(arm.tmp);
-      } else {
-        Eigen::JacobiSVD<MatrixXd> svd(arm.J_held.transpose(),
-                                       Eigen::ComputeThinU | Eigen::ComputeThinV);
-        if (!(cond_from(svd.singularValues()) <= kGramCondition)) return kSqueeze;
-        out = svd.solve(arm.tmp);
-      }
+      if (!wrench_of(arm, arm.J_held, out)) return kSqueeze;
     }
-    Eigen::Map<VectorXd>(out_.squeeze, T_.rows()) = T_ * dF;
+    Eigen::Map<VectorXd>(out_.squeeze, T_.rows()) = t_own + T_ * dF;
     return kDone;
+  }
+
+  // lstsq(J^T, arm.tmp) into out, where another algorithm reproduces numpy's to
+  // round-off: an LU solve for a square J with |J|_F |J^-1|_F <= kLuCondition, an
+  // SVD least squares for a non-square one with cond <= kGramCondition; false
+  // otherwise (the step goes to the reference).
+  template <typename Out>
+  bool wrench_of(ArmKernel &arm, const MatrixXd &J, Out &&out) {
+    if (arm.nv == dim_) {
+      arm.lu.compute(J.transpose());
+      arm.inverse = arm.lu.inverse();
+      if (!(J.norm() * arm.inverse.norm() <= kLuCondition)) return false;
+      out = arm.lu.solve(arm.tmp);
+    } else {
+      Eigen::JacobiSVD<MatrixXd> svd(J.transpose(), Eigen::ComputeThinU | Eigen::ComputeThinV);
+      if (!(cond_from(svd.singularValues()) <= kGramCondition)) return false;
+      out = svd.solve(arm.tmp);
+    }
+    return true;
   }
 
   // Allocator.squeeze_wrenches: S = F, or F + sum_k z_k E_k with the least |z|
@@ -622,7 +665,9 @@ class Cascade {
   double max_condition_;
   bool master_only_;
   bool squeeze_ = false;
-  RowMatrixXd F_, E_, T_;
+  RowMatrixXd F_, P_, E_, T_;
+  VectorXd target_;
+  pinocchio::Inertia payload_ = pinocchio::Inertia::Zero();
   double margin_ = 0.0, accuracy_ = 0.0;
   size_t squeeze_size_ = 0;
   Outputs out_;
@@ -672,9 +717,11 @@ void register_cascade(nb::module_ &mod) {
            nb::arg("condition").noconvert(), nb::arg("jacobian").noconvert(),
            nb::arg("squeeze").noconvert(),
            "Bind the flat output arrays that step() writes (kept alive by the kernel).")
-      .def("set_squeeze", &Cascade::set_squeeze, nb::arg("F"), nb::arg("E"), nb::arg("T"),
-           nb::arg("margin"), nb::arg("accuracy"),
-           "Command a squeeze (see Allocator.set_squeeze).")
+      .def("set_squeeze", &Cascade::set_squeeze, nb::arg("target"), nb::arg("P"),
+           nb::arg("E"), nb::arg("T"), nb::arg("payload"), nb::arg("margin"),
+           nb::arg("accuracy"), "Command a squeeze (see Squeezing.set_squeeze).")
+      .def("retarget", &Cascade::retarget, nb::arg("target"),
+           "The tensions the next steps make the model's (see Squeezing.retarget_squeeze).")
       .def("clear_squeeze", &Cascade::clear_squeeze)
       .def("step", &Cascade::step, nb::arg("q"), nb::arg("v"), nb::arg("q_d"), nb::arg("v_d"),
            nb::arg("a_d"), nb::arg("with_condition") = true, nb::arg("hold") = 0.0,

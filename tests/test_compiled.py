@@ -261,9 +261,9 @@ class CountingSqueeze:
         self.ctrl, self.inner, self.qp = ctrl, ctrl.squeeze_wrenches, 0
         ctrl.squeeze_wrenches = self
 
-    def __call__(self, J, plain=None):
-        S = self.inner(J, plain)
-        self.qp += not np.array_equal(S, self.ctrl._squeeze_F)
+    def __call__(self, J, plain, F):
+        S = self.inner(J, plain, F)
+        self.qp += not np.array_equal(S, F)
         return S
 
 

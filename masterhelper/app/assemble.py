@@ -8,6 +8,7 @@ import numpy as np
 from ..control.allocator import Allocator
 from ..control.object_feedback import ObjectPoseFeedback
 from ..control.robust import DEFAULT_VARIANT, RobustVariant, robust_variant
+from ..control.squeeze_feedback import SqueezeFeedback
 from ..motion.planning import Reference, plan
 from ..sim.closed_chain import ClosedChain
 from ..sim.plant import Plant
@@ -67,14 +68,25 @@ def object_feedback_for(scenario: Scenario) -> ObjectPoseFeedback | None:
     return ObjectPoseFeedback(scenario.team, params, scenario.control_dt)
 
 
+def squeeze_feedback_for(scenario: Scenario, controller: Allocator) -> SqueezeFeedback | None:
+    """The scenario's squeeze feedback on ``controller`` (None when
+    ``control.squeeze_feedback`` is false)."""
+    if not scenario.squeeze_feedback.active:
+        return None
+    return SqueezeFeedback(scenario.team, scenario.squeeze_feedback, scenario.control_dt,
+                           scenario.squeeze_N, controller)
+
+
 def simulator_for(scenario: Scenario, allocator: str | None = None) -> Simulator:
     """The scenario's plant driven by its controller (or ``allocator``), at the
     scenario's rates, the controller reading through the scenario's sensors and
-    corrected by its object feedback."""
-    return Simulator(plant_for(scenario), controller_for(scenario, allocator),
+    corrected by its object and squeeze feedback."""
+    controller = controller_for(scenario, allocator)
+    return Simulator(plant_for(scenario), controller,
                      scenario.control_dt, scenario.sim_dt, max_residual=scenario.max_residual,
                      sensor=make_sensor(scenario.team, scenario.plant),
-                     sensors=sensors_for(scenario), object_feedback=object_feedback_for(scenario))
+                     sensors=sensors_for(scenario), object_feedback=object_feedback_for(scenario),
+                     squeeze_feedback=squeeze_feedback_for(scenario, controller))
 
 
 def reference_for(scenario: Scenario, times: np.ndarray | None = None) -> Reference:

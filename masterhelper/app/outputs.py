@@ -150,14 +150,16 @@ def staged_dir(dest: str | os.PathLike) -> Iterator[Path]:
 
 # ----------------------------------------------------------------- summary
 def summarize(*, scenario: str, allocator: str, team: Team, log: Log, control_dt: float,
-              sim_dt: float, wall_time_s: float, squeeze_N=None) -> dict:
+              sim_dt: float, wall_time_s: float, squeeze_N=None,
+              wrench_source: str = "plant") -> dict:
     """The run's summary.json content.
 
     Torques are reported in the coordinates each arm's limits use; the limit
     violation is that of the commanded torques or of those the plant reports it
     applied, whichever is larger; internal forces as
     :func:`masterhelper.app.internal.internal_summary` says (``squeeze_N``: the
-    commanded squeeze, per member [N], or None).
+    commanded squeeze, per member [N], or None; ``wrench_source``: where the log's
+    wrenches come from, a key of :data:`masterhelper.app.internal.WRENCH_SOURCES`).
     """
     arms = []
     for i, arm in enumerate(team.arms):
@@ -197,7 +199,7 @@ def summarize(*, scenario: str, allocator: str, team: Team, log: Log, control_dt
             "max_position_residual_m": _max(log.residual_position),
             "max_orientation_residual_rad": _max(log.residual_orientation),
         },
-        **internal_summary(team, log, squeeze_N),
+        **internal_summary(team, log, squeeze_N, wrench_source),
         "unmet_deficit": {"max_norm": _max(log.unmet)},
         "sum_sq_torque": effort,
     }

@@ -133,6 +133,8 @@ def sensing_summary(scenario: Scenario, sim: Simulator, log: Log,
         out["sensors"] = sim.sensors.report(len(log.t))
     if sim.object_feedback is not None:
         out["object_feedback"] = sim.object_feedback.report()
+    if sim.squeeze_feedback is not None:
+        out["squeeze_feedback"] = sim.squeeze_feedback.report()
     if settled is not None:
         out["settle"] = settled.report(scenario.settle)
     return out
@@ -198,7 +200,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     settled: SettleResult | None = None
     with Interrupt() as stop:
         if scenario.settle.wanted(plant_engine(scenario.plant.engine).compliant,
-                                  scenario.object_feedback.active):
+                                  scenario.object_feedback.active
+                                  or scenario.squeeze_feedback.active):
             settled = settle(sim, ref, scenario.settle, should_stop=lambda: stop.flag)
         go_on = settled is None or settled.log.complete
         log = sim.run(ref, progress=progress, reset=settled is None,

@@ -108,6 +108,7 @@ class Builder(ArmBuilder, SensingBuilder):
             self.fail("simulation.baumgarte", f"expected [Kp, Kd] >= 0, got {baumgarte!r}")
         sensors = self.sensors(top["sensors"], SCHEMA, control_dt)
         object_feedback = self.object_feedback(control["object_feedback"], sensors)
+        squeeze_feedback = self.squeeze_feedback(control, squeeze, sensors)
         settle = self.settle(sim)
         name = top["name"] if top["name"] is not None else self.path.stem
         if not name.strip() or name in (".", "..") or "/" in name or os.sep in name:
@@ -122,7 +123,8 @@ class Builder(ArmBuilder, SensingBuilder):
             max_residual=sim["max_residual"], output_dir=out["dir"], plots=out["plots"],
             replay=out["replay"], options=options, plant=plant, robust=robust,
             robust_options=robust_options, order_auto=order_auto, squeeze_N=squeeze,
-            sensors=sensors, object_feedback=object_feedback, settle=settle,
+            sensors=sensors, object_feedback=object_feedback,
+            squeeze_feedback=squeeze_feedback, settle=settle,
             on_violation=limits["on_violation"], tolerance_m=tracking["tolerance_m"],
             unmet_tolerance_Nm=tracking["unmet_tolerance_Nm"], raw=self.raw)
 

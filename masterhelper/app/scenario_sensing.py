@@ -1,10 +1,13 @@
-"""The scenario's sensing: ``[sensors]``, ``control.object_feedback`` and the settle keys
-of ``[simulation]``, checked (a mixin of the scenario builder)."""
+"""The scenario's sensing: ``[sensors]``, ``control.object_feedback``,
+``control.squeeze_feedback`` and the settle keys of ``[simulation]``, checked (a
+mixin of the scenario builder)."""
 
 from __future__ import annotations
 
 from ..control.object_feedback import KEYS as FEEDBACK_KEYS
 from ..control.object_feedback import ObjectFeedbackParams, check_mode
+from ..control.squeeze_feedback import REQUIRES as SQUEEZE_FEEDBACK_REQUIRES
+from ..control.squeeze_feedback import SqueezeFeedbackParams
 from ..errors import InvalidValue
 from ..sim.sensors import SENSORS
 from ..sim.settle import SettleParams
@@ -52,6 +55,24 @@ class SensingBuilder(TableChecker):
                 self.fail(mode_key, f"{params.mode!r} reads the sensor {name!r}, which the "
                           f"scenario does not have: add [sensors.{name}] (e.g. --set "
                           f"sensors.{name}={{}})")
+        return params
+
+    def squeeze_feedback(self, control: dict, squeeze: list[float] | None,
+                         sensors: dict) -> SqueezeFeedbackParams:
+        """``control.squeeze_feedback`` and its gains; on, it needs a set-point
+        (``control.squeeze_N``) and the sensors it reads."""
+        where = "control.squeeze_feedback"
+        params = SqueezeFeedbackParams(control["squeeze_feedback"], control["squeeze_kp"],
+                                       control["squeeze_ki"], control["squeeze_windup_N"])
+        if not params.active:
+            return params
+        if squeeze is None:
+            self.fail(where, "true needs a set-point to hold: set control.squeeze_N "
+                      "(e.g. --set control.squeeze_N=-20)")
+        for name in SQUEEZE_FEEDBACK_REQUIRES:
+            if name not in sensors:
+                self.fail(where, f"true reads the sensor {name!r}, which the scenario does "
+                          f"not have: add [sensors.{name}] (e.g. --set sensors.{name}={{}})")
         return params
 
     def settle(self, sim: dict) -> SettleParams:

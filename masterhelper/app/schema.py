@@ -13,6 +13,7 @@ from __future__ import annotations
 from ..control import REGISTRY as ALLOCATORS
 from ..control.object_feedback import KEYS as OBJECT_FEEDBACK_KEYS
 from ..control.robust import DEFAULT_VARIANT, ROBUST_VARIANTS
+from ..control.squeeze_feedback import KEYS as SQUEEZE_FEEDBACK_KEYS
 from ..keys import Key
 from ..motion.trajectories import TRAJECTORIES
 from ..sim import PLANTS, SENSORS
@@ -124,9 +125,11 @@ CORE: dict[str, dict[str, Key]] = {
         "rate_hz": Key("float", 1000.0, "control rate [Hz]", positive=True),
         "options": Key("table", {}, "allocator options, a table per allocator, e.g. "
                        "[control.options.qp] accuracy = 1e-9 (README, \"Allocators\")"),
-        "squeeze_N": Key("any", None, "commanded squeeze: tension added along every virtual-"
-                         "linkage member [N], one number or one per member (negative "
-                         "squeezes; README, \"Commanded squeeze\")"),
+        "squeeze_N": Key("any", None, "commanded squeeze: the tension the object feels along "
+                         "every virtual-linkage member [N], replacing the allocator's own; one "
+                         "number or one per member (negative squeezes; README, \"Commanded "
+                         "squeeze\")"),
+        **SQUEEZE_FEEDBACK_KEYS,
         "object_feedback": Key("any", "none", "\"none\", \"pose\" (the measured object "
                                "pose corrects the arms' references; needs "
                                "[sensors.object_pose]) or a [control.object_feedback] table "

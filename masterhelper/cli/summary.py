@@ -58,6 +58,11 @@ def internal_line(w: dict, share: dict | None, squeeze: dict | None) -> str:
                  f"{share['max_torque_imbalance_Nm']:.1f} N m")
     if squeeze and squeeze.get("set_N") is not None:
         set_ = ", ".join(f"{x:g}" for x in squeeze["set_N"])
-        text += (f";  squeeze set [{set_}] N, realized within "
-                 f"{squeeze['max_deviation_N']:.3g} N")
+        dev = squeeze.get("max_deviation_N")
+        if dev is None:
+            text += f";  squeeze set [{set_}] N, not measured"
+        else:
+            after = squeeze.get("after_s", 0.0)
+            text += (f";  squeeze set [{set_}] N, felt within {dev:.3g} N after {after:g} s "
+                     f"({squeeze.get('source', 'plant')})")
     return text

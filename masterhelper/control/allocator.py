@@ -19,14 +19,11 @@ new allocator is one module with one decorated class::
             ...  # return a Step
 
 A commanded squeeze (``control.squeeze_N``, :meth:`Allocator.set_squeeze`) is
-part of the interface, not of each allocator: the base class builds the
-team's virtual linkage, turns the set-point into a grasp-map null-space wrench
-(:meth:`masterhelper.model.linkage.VirtualLinkage.squeeze`), and
-:meth:`Allocator.apply_squeeze` adds it, as joint torques ``J_i^T s_i``, to what
-an allocator's own step function commands *before* its clip. Each allocator
-family calls it once around its step (the baselines' split-and-clip, the
-cascade's clip-and-hand-on); see :meth:`Allocator.apply_squeeze` for how the
-set-point is held where the limits allow and what is reported where not.
+part of the interface, not of each allocator (:mod:`masterhelper.control.squeeze`,
+a base of :class:`Allocator`): the set-point replaces the tension of every
+allocator's own split, and :meth:`Allocator.apply_squeeze` runs around each
+allocator family's step once (the baselines' split-and-clip, the cascade's
+clip-and-hand-on).
 """
 
 from __future__ import annotations
@@ -40,21 +37,12 @@ import numpy as np
 
 from ..errors import InvalidValue, close_matches
 from ..keys import Key
-from ..model.linkage import VirtualLinkage, check_squeeze
 from ..model.team import Team
 from ..registry import Registry
 from .feedback import Feedback
-from .kkt import ACTIVE_TOLERANCE, polish
+from .squeeze import Squeezing
 from .state import ReferenceSample, TeamState
 from .step import Step
-
-#: The squeeze keeps this fraction of each limit clear, so that solver round-off
-#: cannot make a clip of it.
-SQUEEZE_LIMIT_MARGIN = 1e-7
-
-#: PROX-QP's accuracy for the squeeze's internal moments, relative to the set-point.
-SQUEEZE_QP_ACCURACY = 1e-10
-
 
 
 @dataclass(frozen=True)
@@ -72,7 +60,7 @@ class Option:
         return Key("any", self.default, self.doc)
 
 
-class Allocator(ABC):
+class Allocator(Squeezing, ABC):
     """Load sharing for a team: torques for every arm from one step's state and reference.
 
     Args:
@@ -96,175 +84,7 @@ class Allocator(ABC):
         self.team = team
         self.feedback = feedback if feedback is not None else Feedback(team, kp, kd)
         self.kp, self.kd = self.feedback.kp, self.feedback.kd
-        #: The commanded squeeze, one tension per linkage member [N], or None.
-        self.squeeze_set: np.ndarray | None = None
-        #: How long the squeeze's joint torques are held [s] (the control period;
-        #: 0: computed for the instant of the state only).
-        self.squeeze_hold = 0.0
-        self._linkage: VirtualLinkage | None = None
-        self._squeeze_F: np.ndarray | None = None
-        self._squeeze_free: np.ndarray | None = None
-
-    # ------------------------------------------------------------ squeeze
-    @property
-    def linkage(self) -> VirtualLinkage:
-        """The team's virtual linkage (built on first use).
-
-        Raises:
-            DegenerateLinkage, CoincidentGrasps: grasps without a linkage.
-        """
-        if self._linkage is None:
-            self._linkage = VirtualLinkage.of(self.team)
-        return self._linkage
-
-    def set_squeeze(self, squeeze_N) -> None:
-        """Command a squeeze: tensions added along the linkage members to every step.
-
-        Args:
-            squeeze_N: One tension for every member, or one per member
-                (:attr:`VirtualLinkage.members` order) [N]; negative squeezes.
-                None or all zeros: no squeeze (the allocator's arithmetic is
-                then exactly that without this call).
-
-        Raises:
-            InvalidValue: a bad set-point (field ``control.squeeze_N``).
-        """
-        if squeeze_N is None:
-            self.squeeze_set = self._squeeze_F = self._squeeze_free = None
-            return
-        link = self.linkage
-        t = check_squeeze(squeeze_N, link.n_members)
-        if not np.any(t):
-            self.squeeze_set = self._squeeze_F = self._squeeze_free = None
-            return
-        self.squeeze_set = t
-        #: Pure member forces with these tensions, (m, dim) in T_i.
-        self._squeeze_F = link.squeeze_wrenches(t)
-        # The internal moments and normal forces: the null-space directions the
-        # squeeze may add to keep clear of saturated coordinates, (n_free, m, dim).
-        n_fixed = link.dim + link.n_members
-        free = link.inverse[:, n_fixed:]
-        self._squeeze_free = free.T.reshape(free.shape[1], link.m, link.dim)
-
-    def squeeze_wrenches(self, J: Sequence[np.ndarray],
-                         plain: Step | None = None) -> np.ndarray:
-        """The squeeze's wrenches, kept clear of the limits where the limits allow.
-
-        Without a step (or when the pure member forces fit) these are the pure
-        member forces of the set-point (:meth:`VirtualLinkage.squeeze`). Otherwise
-        internal moments (and, for coplanar 6-D teams, normal forces) ``z`` are
-        added, the least ``|z|`` (PROX-QP) such that the squeeze's torque is zero
-        on every coordinate ``plain`` clipped and keeps every other limited
-        coordinate within its limit. Then no clip takes any of the squeeze, and
-        the clips and deficits of ``plain`` are unchanged (so is whatever the
-        cascade handed on): the tensions are the set-point, the internal moments
-        pay for it. If no such ``z`` exists, the pure member forces are used and
-        the clips take what they take. (Spreading the squeeze's torque over the
-        clipped coordinates instead was tried on ``ur5_ring``: the least-squares
-        ``z`` grew to kN m and, handed on down the cascade, saturated every arm.)
-
-        Args:
-            J: Per arm, task rows of the LOCAL tool Jacobian, shape (dim, nv_i).
-            plain: The allocator's step without the squeeze (its ``required``
-                torques and ``saturated`` coordinates), or None.
-
-        Returns:
-            Each arm's squeeze wrench on the object at its tool, in T_i, shape (m, dim).
-        """
-        F, E = self._squeeze_F, self._squeeze_free
-        if plain is None or E is None or not E.shape[0]:
-            return F
-        eq_A, eq_b, in_A, lo, hi = [], [], [], [], []
-        fits = True
-        for i, arm in enumerate(self.team.arms):
-            if arm.torque_limit is None:
-                continue
-            A = arm.limit_map @ J[i].T                       # (nv, dim): wrench -> limit coords
-            base = plain.arms[i].required @ arm.limit_map.T   # plain required, limit coords
-            sat = np.asarray(plain.arms[i].saturated, bool)
-            lim = arm.torque_limit * (1.0 - SQUEEZE_LIMIT_MARGIN)
-            Az, AF = A @ E[:, i].T, A @ F[i]                  # (nv, n_free), (nv,)
-            if sat.any():
-                eq_A.append(Az[sat])
-                eq_b.append(-AF[sat])
-                fits = False
-            free = ~sat
-            if free.any():
-                in_A.append(Az[free])
-                lo.append(-lim[free] - base[free] - AF[free])
-                hi.append(lim[free] - base[free] - AF[free])
-                fits = fits and bool(np.all(lo[-1] <= 0.0) and np.all(hi[-1] >= 0.0))
-        if fits:
-            return F
-        z = _least_z(eq_A, eq_b, in_A, lo, hi, E.shape[0],
-                     scale=max(1.0, float(np.abs(F).max())))
-        return F + np.tensordot(z, E, axes=1)
-
-    def apply_squeeze(self, J: Sequence[np.ndarray],
-                      run: Callable[[list[np.ndarray] | None], Step],
-                      state: TeamState | None = None) -> Step:
-        """An allocator's step with the commanded squeeze in it.
-
-        ``run(extra)`` is the allocator's own step with ``extra[i]`` joint torques
-        added to arm i's required torque before its clip (None: no squeeze). The
-        squeeze enters every allocator in the same place, so the clip and
-        whatever the allocator does with a clipped deficit (the cascade hands it
-        on as a wrench at the next tool; the baselines report it unmet) apply to
-        it as to the rest of the command:
-
-        1. a first pass without the squeeze gives the required torques and the
-           clipped coordinates;
-        2. the squeeze wrenches are chosen clear of the limits
-           (:meth:`squeeze_wrenches`) and added as ``J_i^T s_i``; the step runs again.
-
-        Where the limits allow, the squeeze then costs no clipped coordinate and
-        takes none past its limit: the clips, deficits and hand-ons are those of
-        step 1, and the closed chain's tensions move by exactly the set-point.
-        Where they do not, a clip takes part of it: in the cascade that part is
-        handed on as a wrench (the resultant, hence the object's motion, is kept
-        and the tension gives way), at the last arm it is unmet, and in the
-        baselines it is unmet. :attr:`Step.squeeze` reports the tension the
-        applied torques realize either way.
-
-        Args:
-            J: Per arm, task rows of the LOCAL tool Jacobian, shape (dim, nv_i).
-            run: The allocator's step, as above.
-            state: The step's state; with :attr:`squeeze_hold` > 0 the squeeze's
-                torques use each tool Jacobian predicted to the middle of the hold.
-
-        Returns:
-            The second pass's step, with :attr:`Step.squeeze` set (the first pass's,
-            unchanged, without a squeeze).
-        """
-        if self._squeeze_F is None:
-            return run(None)
-        plain = run(None)
-        # Joint torques held over a control period while the arms move: J^T s at the
-        # period's middle (J + J̇ h/2) keeps the mean tool wrench at s to first order.
-        J_held = J if state is None or not self.squeeze_hold else [
-            J[i] + 0.5 * self.squeeze_hold * state.task_jacobian_rate(i)
-            for i in range(self.team.m)]
-        S = self.squeeze_wrenches(J_held, plain)
-        step = run([J_held[i].T @ S[i] for i in range(self.team.m)])
-        # Realized over the hold: the torque changes through the same Jacobians.
-        step.squeeze = self.realized_squeeze(J_held, step, plain)
-        return step
-
-    def realized_squeeze(self, J: Sequence[np.ndarray], step: Step, plain: Step) -> np.ndarray:
-        """Tension the squeezed step's applied torques add to the plain step's.
-
-        Arm i's torque change ``tau_i - tau_plain_i`` is a change of its wrench on
-        the object of ``J_i^T``'s least-squares inverse applied to it (exact for
-        a full-rank square J); the linkage's tensions of those wrench changes are
-        what the squeeze realizes, and equal the set-point where nothing of it was
-        clipped.
-
-        Returns:
-            Shape (n_members,) [N].
-        """
-        dF = np.stack([np.linalg.lstsq(J[i].T, a.tau - b.tau, rcond=None)[0]
-                       for i, (a, b) in enumerate(zip(step.arms, plain.arms))])
-        return self.linkage.decompose(dF).tensions
+        self.init_squeeze()
 
     @classmethod
     def create(cls, team: Team, kp=100.0, kd=20.0, *, feedback: Feedback | None = None,
@@ -415,51 +235,3 @@ def make_controller(team: Team, allocator: str = "master-helper",
         ctrl.squeeze_hold = float(squeeze_hold)
     return ctrl
 
-
-def _least_z(eq_A, eq_b, in_A, lo, hi, n: int, scale: float) -> np.ndarray:
-    """``argmin |z|`` s.t. ``A_eq z = b_eq``, ``lo <= A_in z <= hi`` (PROX-QP, in units
-    of ``scale``); zero if no z meets them all."""
-    # z = scale z': the same constraints on z', right-hand sides divided by scale.
-    A = np.vstack(eq_A) if eq_A else np.zeros((0, n))
-    b = np.concatenate(eq_b) / scale if eq_b else np.zeros(0)
-    C = np.vstack(in_A) if in_A else np.zeros((0, n))
-    l = np.concatenate(lo) / scale if lo else np.zeros(0)  # noqa: E741
-    u = np.concatenate(hi) / scale if hi else np.zeros(0)
-    z = _solve_qp(np.eye(n), np.zeros(n), A, b, C, l, u)
-    return np.zeros(n) if z is None else scale * z
-
-
-def _solve_qp(H, g, A, b, C, l, u) -> np.ndarray | None:  # noqa: E741
-    """PROX-QP's ``argmin 1/2 z^T H z + g^T z`` s.t. ``A z = b``, ``l <= C z <= u``,
-    or None unless solved and feasible to ``10 x`` :data:`SQUEEZE_QP_ACCURACY`."""
-    from proxsuite import proxqp
-
-    n = H.shape[0]
-    qp = proxqp.dense.QP(n, A.shape[0], C.shape[0])
-    qp.settings.eps_abs = SQUEEZE_QP_ACCURACY
-    qp.settings.eps_rel = 0.0
-    qp.settings.verbose = False
-    qp.init(H, g, A if A.size else None, b if A.size else None,
-            C if C.size else None, l if C.size else None, u if C.size else None)
-    qp.solve()
-    z = qp.results.x.copy()
-    if qp.results.info.status != proxqp.QPSolverOutput.PROXQP_SOLVED or \
-            not np.all(np.isfinite(z)):
-        return None
-    # Polished on the active set found: the solution to round-off (unique, H = I),
-    # which the compiled step reproduces; the solver's point if the polish fails.
-    if C.size:
-        Cz, tol_act = C @ z, ACTIVE_TOLERANCE * (1 + np.abs(u - l))
-        at_lo, at_hi = np.abs(Cz - l) < tol_act, np.abs(Cz - u) < tol_act
-    else:
-        at_lo = at_hi = np.zeros(0, bool)
-    polished = polish(H, g, A if A.size else None, b if A.size else None,
-                      C if C.size else None, l, u, at_hi & ~at_lo, at_lo)
-    if polished is not None:
-        z = polished
-    tol = 10 * SQUEEZE_QP_ACCURACY * max(1.0, float(np.abs(z).max()))
-    if A.size and np.abs(A @ z - b).max() > tol:
-        return None
-    if C.size and (np.any(C @ z < l - tol) or np.any(C @ z > u + tol)):
-        return None
-    return z

@@ -14,25 +14,27 @@ For arms in cascade order 1..m, with feedback references ``a_i``
 Clipping happens in the coordinates the arm's limits are stated in
 (``Arm.limit_map``); deficits are mapped back to joint torques.
 
-**A commanded squeeze** (``control.squeeze_N``, tensions along the virtual
-linkage's members, :meth:`Allocator.apply_squeeze`) enters the cascade as
+**A commanded squeeze** (``control.squeeze_N``, the member tensions of the
+virtual linkage, :mod:`masterhelper.control.squeeze`) enters the cascade as
 ``J_i^T s_i`` added to every arm's ``tau_hat_i`` *before* its clip, ``s`` a
 grasp-map null-space wrench, so it passes through the master's clip and the
-hand-on like the rest of the command. A plain pass first finds which limited
-coordinates clip; ``s`` then gets the internal moments (a small PROX-QP) that
-make its torque zero on those coordinates and keep every other one within its
-limit. Each clip, each deficit and so each handed-on wrench is then exactly
-that of the plain cascade, the squeeze adds ``J_i^T s_i`` to every arm's
-applied torque, and the closed chain's tensions move by the set-point even
-while the master is pinned at its limits. Where no internal moments can do
-that (the squeeze itself needs more than some arm has), the pure member forces
-are commanded: what the master's clip takes of them is handed on as a wrench
-at the next tool (the resultant, hence the object's motion, is kept and the
-tension gives way), and what the last arm's clip takes is unmet. ``Step.squeeze``
-reports the tension realized; the summary's ``squeeze.max_deviation_N`` how far
-it ended from the set-point. The squeeze's torques are held over the control
-period, so they use each tool Jacobian predicted to the period's middle
-(:attr:`Allocator.squeeze_hold`).
+hand-on like the rest of the command. A plain pass first gives the cascade's
+own wrenches on the object (the master's: the payload it carries,
+:func:`~masterhelper.control.squeeze.payload_wrench_at_tool`, less what its clip
+hands on; a helper's: what it was handed, less what its own clip hands on) and
+which limited coordinates clip; ``s`` has the member forces that replace the
+plain pass's tensions by the set-point, and the internal moments (a small
+PROX-QP) that make its torque zero on the clipped coordinates and keep every
+other one within its limit. Each clip, each deficit and so each handed-on
+wrench is then exactly that of the plain cascade, and the model's tensions are
+the set-point even while the master is pinned at its limits. Where no internal
+moments can do that (the squeeze itself needs more than some arm has), the pure
+member forces are commanded: what the master's clip takes of them is handed on
+as a wrench at the next tool (the resultant, hence the object's motion, is kept
+and the tension gives way), and what the last arm's clip takes is unmet.
+``Step.squeeze`` is the model's tension; the summary reports the plant's. The
+squeeze's torques are held over the control period, so they use each tool
+Jacobian predicted to the period's middle (:attr:`Allocator.squeeze_hold`).
 
 This module is the plain, readable reference implementation; it is what
 every faster variant is tested against.
@@ -50,6 +52,7 @@ from ..model.team import Team
 from .allocator import Allocator, Option, register_allocator
 from .feedback import Feedback
 from .projector import DeficitProjector
+from .squeeze import payload_wrench_at_tool
 from .state import ReferenceSample, TeamState
 from .step import ArmStep, Step, condition_number, singular_condition
 
@@ -188,6 +191,14 @@ class MasterHelperController(Allocator):
         J = [state.task_jacobian(i) for i in range(self.team.m)]
         return self.apply_squeeze(
             J, lambda extra: self.cascade(state, accelerations, extra, own), state=state)
+
+    def carried_wrenches(self, state: TeamState | None) -> np.ndarray:
+        """The master's ``zero_payload`` torque carries the payload (Eq. 22): its
+        wrench at the master's tool (from the rnea :meth:`own_torque` just ran),
+        zero for the helpers; shape (m, dim)."""
+        out = np.zeros((self.team.m, self.team.dim))
+        out[0] = payload_wrench_at_tool(self.team, self.master_model, self.master_data)
+        return out
 
     def cascade(self, state: TeamState, accelerations: Sequence[np.ndarray],
                 extra: Sequence[np.ndarray] | None = None,

@@ -61,10 +61,11 @@ import numpy as np
 from ..errors import InvalidValue, ShapeError
 from ..model.team import Team
 from ..native import _cascade
-from .allocator import SQUEEZE_LIMIT_MARGIN, SQUEEZE_QP_ACCURACY, register_compiled
+from .allocator import register_compiled
 from .cascade import DEFAULT_MAX_CONDITION, MasterHelperController
 from .feedback import Feedback
 from .flat import CompiledStep, FlatStep, flat_layout
+from .squeeze import SQUEEZE_LIMIT_MARGIN, SQUEEZE_QP_ACCURACY
 from .state import ReferenceSample, TeamState
 from .step import Step
 
@@ -160,7 +161,7 @@ class CompiledCascade(MasterHelperController):
     def set_squeeze(self, squeeze_N) -> None:
         """See :meth:`Allocator.set_squeeze`; the kernel computes the squeezed steps."""
         super().set_squeeze(squeeze_N)
-        if self._squeeze_F is None:
+        if self.squeeze_set is None:
             self._kernel.clear_squeeze()
             self.out.squeezed = False
             return
@@ -168,13 +169,26 @@ class CompiledCascade(MasterHelperController):
         if self.out.squeeze.shape != (link.n_members,):
             self._bind(link.n_members)
         d, t = link.dim, link.n_members
-        E = self._squeeze_free
+        E = self.squeeze_free_directions
+        unit = link.squeeze_wrenches(np.eye(t)).reshape(t, -1)
+        master, j = self.team.arms[0], self.team.arms[0].tool_joint_id
+        payload = (self.master_model.inertias[j].toDynamicParameters()
+                   - master.model.inertias[j].toDynamicParameters())
         self._kernel.set_squeeze(
-            np.ascontiguousarray(self._squeeze_F, float),
+            np.ascontiguousarray(self.squeeze_target, float), np.ascontiguousarray(unit, float),
             np.ascontiguousarray(E.reshape(E.shape[0], -1), float),
             np.ascontiguousarray(link.matrix[d:d + t], float),
-            SQUEEZE_LIMIT_MARGIN, SQUEEZE_QP_ACCURACY)
+            np.ascontiguousarray(payload, float), SQUEEZE_LIMIT_MARGIN, SQUEEZE_QP_ACCURACY)
         self.out.squeezed = True
+
+    def model_tensions(self) -> np.ndarray | None:
+        """See :meth:`Squeezing.model_tensions`: the kernel's (or the routed step's)."""
+        return self.out.squeeze if self.out.squeezed else None
+
+    def retarget_squeeze(self, tensions: np.ndarray) -> None:
+        """See :meth:`Squeezing.retarget_squeeze`; the kernel's target too."""
+        super().retarget_squeeze(tensions)
+        self._kernel.retarget(self.squeeze_target)
 
     # ----------------------------------------------------------------- steps
     def compute_flat(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,

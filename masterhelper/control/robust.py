@@ -148,6 +148,14 @@ class AdaptivePayload(Allocator):
     def allocator(self) -> str:
         return self.inner.allocator
 
+    def retarget_squeeze(self, tensions: np.ndarray) -> None:
+        """The inner cascade's squeeze (:meth:`Squeezing.retarget_squeeze`)."""
+        self.inner.retarget_squeeze(tensions)
+
+    def model_tensions(self) -> np.ndarray | None:
+        """The inner cascade's (:meth:`Squeezing.model_tensions`)."""
+        return self.inner.model_tensions()
+
     def payload_estimate(self) -> pin.Inertia:
         """The current estimate, expressed in the object frame O."""
         return self.joint_M_object.actInv(pin.LogCholeskyParameters(self.eta).toInertia())

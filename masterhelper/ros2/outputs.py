@@ -40,7 +40,8 @@ def write_run(scenario: Scenario, out_dir: Path, allocator: str, controller, log
     that ran, for its variant's own figures, e.g. the adaptive payload estimate)."""
     summary = summarize(scenario=scenario.name, allocator=allocator, team=scenario.team,
                         log=log, control_dt=scenario.control_dt, sim_dt=scenario.sim_dt,
-                        wall_time_s=wall_time_s, squeeze_N=scenario.squeeze_N)
+                        wall_time_s=wall_time_s, squeeze_N=scenario.squeeze_N,
+                        wrench_source="ft" if wrenches_measured else "none")
     if not log.complete:
         summary["stop_reason"] = log.stop_reason
     variant = robust_for(scenario, allocator)

@@ -15,8 +15,8 @@ the summary). The settle's steps are logged apart (``settle.npz``) and are not
 in the motion's error.
 
 ``simulation.settle``: ``"auto"`` (the default) settles on a compliant plant
-engine (:attr:`PlantEngine.compliant`) when object feedback is on; ``true``
-always; ``false`` never.
+engine (:attr:`PlantEngine.compliant`) when object or squeeze feedback is on;
+``true`` always; ``false`` never.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from .simulator import Simulator
 #: The ``[simulation]`` keys of the settle.
 KEYS: dict[str, Key] = {
     "settle": Key("any", "auto", "start from rest: \"auto\" (on a compliant plant engine "
-                  "with object feedback), true or false (README, \"Compliant grasps\")"),
+                  "with object or squeeze feedback), true or false (README, \"Compliant grasps\")"),
     "settle_max_s": Key("float", 3.0, "longest settle [s]", positive=True),
     "settle_window_s": Key("float", 0.05, "the settle ends when the object moved less than "
                            "the tolerances over this long [s]", positive=True),

@@ -48,12 +48,15 @@ class Simulator:
             step (:mod:`masterhelper.sim.sensors`); none if None.
         object_feedback: An outer loop that corrects each step's reference from the
             sensors' readings (:mod:`masterhelper.control.object_feedback`); none if None.
+        squeeze_feedback: An outer loop that retargets the controller's squeeze from
+            the wrist F/T readings (:mod:`masterhelper.control.squeeze_feedback`);
+            none if None.
     """
 
     def __init__(self, plant: Plant, controller: Allocator,
                  control_dt: float, sim_dt: float, max_residual: float = 1e-2,
                  sensor: Sensor | None = None, sensors: SensorSuite | None = None,
-                 object_feedback=None):
+                 object_feedback=None, squeeze_feedback=None):
         if not (control_dt > 0 and sim_dt > 0):
             raise InvalidValue("simulation.dt", (control_dt, sim_dt), "time steps must be > 0 s")
         ratio = control_dt / sim_dt
@@ -66,6 +69,7 @@ class Simulator:
         self.max_residual = float(max_residual)
         self.sensor = sensor if sensor is not None and not sensor.exact else None
         self.sensors, self.object_feedback = sensors, object_feedback
+        self.squeeze_feedback = squeeze_feedback
         if sensors is not None:
             sensors.check_plant(plant)
 
@@ -101,7 +105,8 @@ class Simulator:
         if reset:
             plant.reset([ref.q[i][0] for i in range(m)], [ref.v[i][0] for i in range(m)],
                         ref.object_poses[0], ref.object_twists[0])
-        outer = [x for x in (self.sensors, self.object_feedback) if x is not None]
+        outer = [x for x in (self.sensors, self.object_feedback, self.squeeze_feedback)
+                 if x is not None]
         for x in outer:
             x.begin()
         steps = N - 1
@@ -127,6 +132,9 @@ class Simulator:
                 if self.object_feedback is not None:
                     sample = self.object_feedback.correct(state, sample, ref.object_poses[k],
                                                           readings["object_pose"])
+                if self.squeeze_feedback is not None:
+                    self.squeeze_feedback.correct(readings["wrist_ft"], state,
+                                                  readings.get("object_pose"))
             if compiled:
                 q_d, v_d, a_d = ((Q_d[k], V_d[k], A_d[k]) if not outer else
                                  (cat(sample.q), cat(sample.v), cat(sample.a)))
