@@ -589,7 +589,7 @@ class Cascade {
     return true;
   }
 
-  // Allocator.squeeze_wrenches: S = F, or F + sum_k z_k E_k with the least |z|
+  // Squeezing.squeeze_wrenches: S = F, or F + sum_k z_k E_k with the least |z|
   // keeping the squeeze off the plain pass's clipped coordinates and within the
   // others' limits.
   int squeeze_wrenches(RowMatrixXd &S) {

@@ -1,6 +1,6 @@
 // The cascade's small QPs, in the compiled step: a redundant arm's deficit
 // projection (control/projector.py, DeficitProjector) and the squeeze's internal
-// moments (control/allocator.py, _least_z and _solve_qp), each solved by PROX-QP
+// moments (control/squeeze.py, least_z and solve_squeeze_qp), each solved by PROX-QP
 // (proxsuite's own C++ headers, shipped in its wheel, with the reference's
 // settings) and polished on the active set it found (control/kkt.py, polish):
 // the polish makes the solution unique to round-off, so both sides agree to it
@@ -205,7 +205,7 @@ int least_z(const MatrixXd &A, const VectorXd &b_in, const MatrixXd &C, const Ve
       if (upper[j] ? y < -kPolishTol : y > kPolishTol) return 1;
     }
   }
-  // _solve_qp's feasibility checks on the polished point.
+  // solve_squeeze_qp's feasibility checks on the polished point.
   const double tol = 10 * accuracy * std::max(1.0, x.cwiseAbs().maxCoeff());
   if (n_eq && (A * x - b).cwiseAbs().maxCoeff() > tol) return 0;
   if (n_in) {

@@ -463,3 +463,15 @@ def test_run_summary_counts_the_compiled_steps(tmp_path):
                                           "routed_reasons": {}}
     qp = run(sc, tmp_path / "qp", allocator="qp", plots=False, replay=False)
     assert qp.summary["compiled"] == {"steps": 0, "routed": 0, "routed_reasons": {}}
+
+
+def test_retargeted_squeeze_is_compiled(ur5_pair):
+    """The squeeze feedback's command reaches the kernel: after a retarget, every
+    output is the reference's, and the model's tension is the new target."""
+    rng = np.random.default_rng(33)
+    ref, comp = pair(ur5_pair.team, -20.0, 1e-3)
+    for c in (ref, comp):
+        c.retarget_squeeze(np.array([-27.5]))
+    states = reference_states(ur5_pair, rng, count=4)
+    assert compare(ur5_pair.team, states, controllers=(ref, comp)) > 0
+    np.testing.assert_allclose(comp.out.squeeze, -27.5, atol=1e-6)

@@ -11,12 +11,14 @@ its weld forces, with the loop on the wrist F/T readings closed
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from masterhelper.app import scenario
 from masterhelper.app.internal import SQUEEZE_SETTLE_S, internal_summary
-from masterhelper.app.runner import reference_for, simulator_for, verify
+from masterhelper.app.runner import reference_for, run, simulator_for, verify
 from masterhelper.control.allocator import make_controller
+from masterhelper.control.squeeze_feedback import SqueezeFeedback, SqueezeFeedbackParams
 from masterhelper.control.state import ReferenceSample, TeamState
 from masterhelper.model.linkage import VirtualLinkage
 
@@ -232,8 +234,6 @@ POSE = {"sensors.object_pose": {"sigma_position": 5e-5, "sigma_orientation": 5e-
 @pytest.fixture(scope="module")
 def soft(tmp_path_factory):
     pytest.importorskip("mujoco")
-    from masterhelper.app.runner import run
-
     out = {}
     for label, over in (("open", {}),
                         ("ft", {**FT, "control.squeeze_feedback": True}),
@@ -244,10 +244,12 @@ def soft(tmp_path_factory):
 
 
 def test_squeeze_feedback_holds_the_set_point_on_soft_welds(soft):
-    """MuJoCo's default welds: open loop the object does not feel the set-point (the
-    squeeze's torques also move the arms against their joint feedback, and the welds
-    deflect); the loop on the F/T readings, with the object pose to put them in the
-    grasp frames, holds it within 2 N, measured from MuJoCo's own weld forces."""
+    """MuJoCo's default welds: open loop (as a run without feedback starts: no
+    settle, the welds undeflected) the object does not feel the set-point (the
+    squeeze's torques also move the arms against their joint feedback, and the
+    welds deflect); the loop on the noisy F/T readings, with the noisy object pose
+    to put them in the grasp frames, holds it within 2 N, measured from MuJoCo's
+    own weld forces."""
     s_open, s_fb = soft["open"].summary, soft["ft+pose"].summary
     for s in (s_open, s_fb):
         assert s["complete"] and s["squeeze"]["source"] == "plant"
@@ -278,3 +280,30 @@ def test_squeeze_feedback_without_the_pose_reads_the_tool_frames(soft):
     assert abs(np.mean(measured) - SET_N) < 0.5
     assert log.residual_orientation.max() > 0.02  # the weld's rotation under load
     assert s_ft["squeeze"]["max_deviation_N"] > s_pose["squeeze"]["max_deviation_N"] + 1.0
+
+
+def test_readings_move_into_the_grasp_frames(ur5_pair):
+    """With the object where the master's tool puts it (rigid grasps) the readings
+    stay as they are; with the object turned, each is moved by Pinocchio's dual
+    action of the grasp frame seen from the tool."""
+    team = ur5_pair.team
+    state, _ = _mid_state(ur5_pair)
+    ctrl = make_controller(team, "pseudo-inverse", squeeze_N=SET_N)
+    fb = SqueezeFeedback(team, SqueezeFeedbackParams(True), 1e-3, [SET_N], ctrl)
+    W = 10.0 * np.random.default_rng(7).standard_normal((team.m, team.dim))
+    rigid = state.tool_placement(0) * team.grasps[0].inverse()
+    np.testing.assert_allclose(fb.in_grasp_frames(W, state, rigid), W, rtol=0, atol=1e-6)
+    turned = rigid * pin.exp6(np.array([1e-3, 0.0, 0.0, 0.0, 0.04, 0.0]))
+    got = fb.in_grasp_frames(W, state, turned)
+    for i, g in enumerate(team.grasps):
+        grasp_M_tool = (turned * g).actInv(state.tool_placement(i))
+        np.testing.assert_allclose(got[i], grasp_M_tool.toDualActionMatrix() @ W[i],
+                                   rtol=0, atol=1e-9)
+    # The loop moves the command against the error, and only by what it measured.
+    link = ctrl.linkage
+    reading = link.compose(np.zeros(team.dim), np.array([-18.0]), np.zeros(link.n_moments))
+    command = fb.correct(reading)
+    p = fb.params
+    np.testing.assert_allclose(command, SET_N + p.kp * (-2.0) + p.ki * (-2.0) * fb.dt,
+                               rtol=1e-12)
+    np.testing.assert_allclose(ctrl.squeeze_target, command)

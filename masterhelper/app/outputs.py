@@ -231,7 +231,8 @@ def save_log(path: str | os.PathLike, log: Log, team: Team, *, scenario_path: st
     ``force_imbalance``, ``torque_imbalance`` (load sharing,
     :func:`masterhelper.sim.log.load_share_norms`),
     ``tensions`` (N, n_members) (virtual-linkage member tensions [N]),
-    ``squeeze`` (N, n_members) (the tension the commanded squeeze realized [N]),
+    ``squeeze`` (N, n_members) (the model's tension with the commanded squeeze [N];
+    the plant's are ``tensions``),
     ``unmet``, ``object_poses`` (N, 4, 4), the sensors' readings and truths and
     the object feedback's arrays where a run has them (:attr:`Log.sensors`), plus
     ``meta`` (JSON text: scenario path,

@@ -20,11 +20,12 @@ reference; the allocators differ only in how they split.
   split of Erhart & Hirche (2015), then clip.
 * ``"qp"`` (:mod:`~masterhelper.control.qp`): the torque-aware split.
 
-A commanded squeeze (``control.squeeze_N``) is added after the split, before
-the clip (:meth:`BaselineController.clip_split`,
-:meth:`~masterhelper.control.allocator.Allocator.apply_squeeze`): ``G`` maps it
-to zero, so ``G F = w_O`` still holds; the split itself (the qp's included) is
-chosen without it.
+A commanded squeeze (``control.squeeze_N``) replaces the split's own member
+tensions by the set-point after the split, before the clip
+(:meth:`BaselineController.clip_split`,
+:meth:`~masterhelper.control.allocator.Allocator.apply_squeeze`): ``G`` maps the
+change to zero, so ``G F = w_O`` still holds; the split itself (the qp's
+included) is chosen without it, and its internal moments are kept.
 
 References:
     S. Erhart and S. Hirche, "Internal force analysis and load distribution for

@@ -43,7 +43,7 @@ class FlatStep:
         condition: Condition number of each arm's task Jacobian, shape (m,); NaN
             where not computed (:meth:`CompiledCascade.compute_flat`).
         jacobian: Each arm's task Jacobian rows (dim, nv_i), row-major, concatenated.
-        squeeze: The tension the commanded squeeze realized, (n_members,) [N]
+        squeeze: The model's member tensions with the squeeze, (n_members,) [N]
             (meaningful where :attr:`squeezed`).
         compiled: Whether the compiled kernel computed this step (False: the
             reference did).

@@ -48,10 +48,11 @@ class Step:
         unmet: Joint torques no arm could supply, per arm, shape (nv_i,) each:
             the last arm's clipped deficit, any deficit that could not be
             transmitted, and (master-only) the master's dropped deficit.
-        squeeze: With a commanded squeeze (``control.squeeze_N``), the tension each
-            virtual-linkage member gets from it as the applied torques realize it
-            (:meth:`Allocator.realized_squeeze`), shape (n_members,) [N]; None
-            without one.
+        squeeze: With a commanded squeeze (``control.squeeze_N``), the model's tension
+            of each virtual-linkage member under the applied torques (the plain
+            pass's own, :meth:`Squeezing.own_wrenches`, plus what the squeeze added,
+            :meth:`Squeezing.realized_squeeze`), shape (n_members,) [N]; None
+            without one. The controller's account, not the plant's.
     """
 
     arms: list[ArmStep]

@@ -4,7 +4,8 @@ The controller is :func:`masterhelper.app.runner.controller_for`'s, so every
 allocator, its options and its robust variant run as in ``masterhelper run``
 (and options that factory gains later, with it); the object-level feedback
 (``control.object_feedback``) is ``object_feedback_for``'s, fed by the object
-pose topic. Per period (:class:`Pacer`,
+pose topic, and the squeeze feedback (``control.squeeze_feedback``)
+``squeeze_feedback_for``'s, fed by the wrench topics. Per period (:class:`Pacer`,
 absolute deadlines): serve messages until the deadline, then
 :meth:`ControlSession.tick` on the newest joint states, publish each arm's
 effort, record what the loop measured of itself. Topics: :mod:`.topics`.
@@ -28,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ..app.assemble import object_feedback_for
+from ..app.assemble import object_feedback_for, squeeze_feedback_for
 from ..app.order import resolve_order
 from ..app.outputs import check_writable
 from ..app.runner import controller_for, reference_for
@@ -165,10 +166,12 @@ def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: st
     ref = reference_for(scenario)
     ctrl = controller_for(scenario, allocator)
     feedback = object_feedback_for(scenario)
-    measurements = measurements_of(ctrl) + (("object_pose",) if feedback is not None else ())
+    squeeze = squeeze_feedback_for(scenario, ctrl)
+    measurements = (measurements_of(ctrl) + (("object_pose",) if feedback is not None else ())
+                    + (("wrench",) if squeeze is not None else ()))
     session = ControlSession(scenario.team, topics, ref, ctrl, stale_periods=stale_periods,
                              start_tolerance=start_tolerance, unmet_tolerance=unmet_tolerance,
-                             object_feedback=feedback)
+                             object_feedback=feedback, squeeze_feedback=squeeze)
     session.warm_up()
     set_realtime(rt_priority)
     stats = LoopStats(scenario.control_dt)

@@ -84,13 +84,18 @@ class ControlSession:
             (:class:`~masterhelper.control.object_feedback.ObjectPoseFeedback`, as
             ``masterhelper.app.runner`` builds it) or None; it corrects each step's
             reference from the newest ``object_pose`` measurement, as in a run.
+        squeeze_feedback: The scenario's squeeze feedback
+            (:class:`~masterhelper.control.squeeze_feedback.SqueezeFeedback`) or None;
+            it retargets the controller's squeeze from the newest ``wrench``
+            measurement (and ``object_pose`` where received), as in a run.
     """
 
     def __init__(self, team: Team, topics: Sequence[ArmTopics], ref: Reference, controller,
                  *, stale_periods: int = 3, start_tolerance: float = 0.01,
-                 unmet_tolerance: float = 1e-6, object_feedback=None):
+                 unmet_tolerance: float = 1e-6, object_feedback=None, squeeze_feedback=None):
         self.team, self.topics, self.ref, self.controller = team, list(topics), ref, controller
         self.object_feedback = object_feedback
+        self.squeeze_feedback = squeeze_feedback
         self.maps = [JointMap(t) for t in self.topics]
         self.stale_periods = int(stale_periods)
         self.start_tolerance = float(start_tolerance)
@@ -201,11 +206,14 @@ class ControlSession:
             return False, f"refused: {where}"
         if self.object_feedback is not None and "object_pose" not in self.extra:
             return False, "refused: the object feedback has no object pose yet"
+        if self.squeeze_feedback is not None and "wrench" not in self.extra:
+            return False, "refused: the squeeze feedback has no wrist F/T reading yet"
         if not dist <= self.start_tolerance:
             return False, f"refused: {where} (tolerance {self.start_tolerance:g} rad)"
         self.started = True
-        if self.object_feedback is not None:
-            self.object_feedback.begin()
+        for x in (self.object_feedback, self.squeeze_feedback):
+            if x is not None:
+                x.begin()
         return True, f"started: {where} (tolerance {self.start_tolerance:g} rad)"
 
     # ---------------------------------------------------------------- ticks
@@ -265,6 +273,12 @@ class ControlSession:
                                  "(nothing received on its PoseStamped topic)")
             sample = self.object_feedback.correct(state, sample, self.ref.object_poses[k],
                                                   measured)
+        if self.squeeze_feedback is not None:
+            wrenches = self.extra.get("wrench")
+            if wrenches is None:
+                return self.stop(f"{where}: the squeeze feedback has no wrist F/T reading yet")
+            self.squeeze_feedback.correct(np.asarray(wrenches, dtype=float), state,
+                                          self.extra.get("object_pose"))
         try:
             step = self.controller.allocate(state, sample)
         except MasterHelperError as exc:
@@ -325,6 +339,7 @@ class ControlSession:
         """The run's log so far (rows of the steps computed)."""
         log = self.rec.finish(self.rec.filled, complete=self.complete,
                               stop_reason=self.stop_reason)
-        if self.object_feedback is not None:
-            log.sensors.update(self.object_feedback.arrays(len(log.t)))
+        for x in (self.object_feedback, self.squeeze_feedback):
+            if x is not None:
+                log.sensors.update(x.arrays(len(log.t)))
         return log

@@ -76,8 +76,9 @@ class Log:
     #: Virtual-linkage member tensions of ``wrenches``, (N, n_members) [N],
     #: positive pulling the grasps apart (:mod:`masterhelper.model.linkage`).
     tensions: np.ndarray | None = None
-    #: Per step, the tension the commanded squeeze realized (:attr:`Step.squeeze`),
-    #: (N, n_members) [N]; zeros without a squeeze.
+    #: Per step, the model's tension with the commanded squeeze (:attr:`Step.squeeze`,
+    #: the controller's account; the plant's is ``tensions``), (N, n_members) [N];
+    #: zeros without a squeeze.
     squeeze: np.ndarray | None = None
     #: Member names, e.g. ``"master-helper"``, in the columns' order.
     members: list = field(default_factory=list)
