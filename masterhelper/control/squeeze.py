@@ -115,7 +115,7 @@ class Squeezing:
             self._linkage = VirtualLinkage.of(self.team)
         return self._linkage
 
-    def set_squeeze(self, squeeze_N) -> None:
+    def set_squeeze(self, squeeze_N: float | Sequence[float] | None) -> None:
         """Command a squeeze: every step's member tensions become these.
 
         Args:
@@ -304,7 +304,8 @@ class Squeezing:
         return self.linkage.decompose(dF).tensions
 
 
-def least_z(eq_A, eq_b, in_A, lo, hi, n: int, scale: float) -> np.ndarray:
+def least_z(eq_A: list[np.ndarray], eq_b: list[np.ndarray], in_A: list[np.ndarray],
+            lo: list[np.ndarray], hi: list[np.ndarray], n: int, scale: float) -> np.ndarray:
     """``argmin |z|`` s.t. ``A_eq z = b_eq``, ``lo <= A_in z <= hi`` (PROX-QP, in units
     of ``scale``); zero if no z meets them all."""
     # z = scale z': the same constraints on z', right-hand sides divided by scale.
@@ -317,7 +318,8 @@ def least_z(eq_A, eq_b, in_A, lo, hi, n: int, scale: float) -> np.ndarray:
     return np.zeros(n) if z is None else scale * z
 
 
-def solve_squeeze_qp(H, g, A, b, C, l, u) -> np.ndarray | None:  # noqa: E741
+def solve_squeeze_qp(H: np.ndarray, g: np.ndarray, A: np.ndarray, b: np.ndarray,  # noqa: E741
+                     C: np.ndarray, l: np.ndarray, u: np.ndarray) -> np.ndarray | None:
     """PROX-QP's ``argmin 1/2 z^T H z + g^T z`` s.t. ``A z = b``, ``l <= C z <= u``,
     or None unless solved and feasible to ``10 x`` :data:`SQUEEZE_QP_ACCURACY`."""
     from proxsuite import proxqp

@@ -44,6 +44,7 @@ internal moments keep the squeeze off an arm's limits.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,7 +109,7 @@ class SqueezeFeedback:
     """
 
     def __init__(self, team: Team, params: SqueezeFeedbackParams, control_dt: float,
-                 set_N, controller: Squeezing):
+                 set_N: Sequence[float] | np.ndarray, controller: Squeezing):
         self.team, self.params, self.dt = team, params, float(control_dt)
         self.controller = controller
         self.linkage = controller.linkage
