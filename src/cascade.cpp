@@ -632,6 +632,11 @@ class Cascade {
 
 }  // namespace
 
+int cascade_step(nb::handle cascade, const InVec &q, const InVec &v, const InVec &q_d,
+                 const InVec &v_d, const InVec &a_d, bool with_condition, double hold) {
+  return nb::cast<Cascade &>(cascade).step(q, v, q_d, v_d, a_d, with_condition, hold);
+}
+
 void register_cascade(nb::module_ &mod) {
   mod.attr("GRAM_CONDITION") = kGramCondition;
   mod.attr("LU_CONDITION") = kLuCondition;
@@ -697,6 +702,7 @@ NB_MODULE(_cascade, mod) {
   mod.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
   mh::register_cascade(mod);
   mh::register_floor(mod);
+  mh::register_run_loop(mod);
   register_closed_chain(mod);
   register_ik(mod);
 }

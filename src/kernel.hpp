@@ -95,7 +95,14 @@ class Projector {
 int least_z(const MatrixXd &A, const VectorXd &b, const MatrixXd &C, const VectorXd &lo,
             const VectorXd &hi, double scale, double accuracy, VectorXd &z);
 
+// Cascade::step (cascade.cpp) of a _cascade.Cascade made in Python: the public
+// entry the whole-run loop (run_loop.cpp) calls. Returns DONE (0) or the reason
+// the reference must compute the step.
+int cascade_step(nb::handle cascade, const InVec &q, const InVec &v, const InVec &q_d,
+                 const InVec &v_d, const InVec &a_d, bool with_condition, double hold);
+
 void register_cascade(nb::module_ &m);
+void register_run_loop(nb::module_ &m);
 void register_floor(nb::module_ &m);
 
 }  // namespace mh

@@ -194,6 +194,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
             warn(f"the planned reference crosses a joint limit: {c.describe()}")
     sim = simulator_for(scenario, allocator)
     watch = _LimitWatch(scenario, ref, sim) if scenario.on_violation == "stop" else None
+    if watch is not None:  # polled after every step: the Python loop
+        sim.compiled_loop = False
     start = time.perf_counter()
     settled: SettleResult | None = None
     with Interrupt() as stop:

@@ -201,6 +201,18 @@ class CompiledCascade(MasterHelperController):
             return out
         return self._from_reference(q, v, q_d, v_d, a_d, _ROUTED[status])
 
+    def route(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
+              a_d: np.ndarray, status: int) -> FlatStep:
+        """The step the kernel just declined with ``status`` (not DONE), computed by the
+        reference into :attr:`out`, as :meth:`compute_flat` does (the whole-run loop,
+        :mod:`masterhelper.sim.compiled_run`, calls it). Arguments as there."""
+        return self._from_reference(q, v, q_d, v_d, a_d, _ROUTED[status])
+
+    @property
+    def kernel(self):
+        """The ``_cascade.Cascade`` that :meth:`compute_flat` steps (bound to :attr:`out`)."""
+        return self._kernel
+
     def compute(self, q: Sequence[np.ndarray] | np.ndarray, v, q_d, v_d, a_d) -> Step:
         """One control step; the reference's :class:`~masterhelper.control.step.Step`.
 

@@ -8,7 +8,10 @@ The compiled cascade (:class:`~masterhelper.control.compiled.CompiledCascade`,
 the default controller) runs on flat arrays: the measured state and the
 reference sample (all arms side by side) go into its ``compute_flat``, and the
 log is written from the flat outputs it fills, with no Python object per arm
-per step. Every other allocator runs through ``allocate``
+per step. In the default configuration (that cascade on the rigid closed chain,
+no sensor model, no scenario sensors, no object feedback) the whole loop below
+runs compiled instead, in chunks (:mod:`~masterhelper.sim.compiled_run`, the
+same log); this loop is its specification. Every other allocator runs through ``allocate``
 (:class:`~masterhelper.control.state.TeamState`, its kinematics computed once)
 and its :class:`~masterhelper.control.step.Step`; the log is the same either way.
 """
@@ -26,6 +29,7 @@ from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InvalidValue, MasterHelperError
 from ..motion.planning import Reference
+from . import compiled_run
 from .log import Log, Recorder
 from .plant import Plant
 from .sensor import Sensor
@@ -48,6 +52,11 @@ class Simulator:
             step (:mod:`masterhelper.sim.sensors`); none if None.
         object_feedback: An outer loop that corrects each step's reference from the
             sensors' readings (:mod:`masterhelper.control.object_feedback`); none if None.
+
+    Attributes:
+        compiled_loop: Whether :meth:`run` may run compiled where nothing needs Python
+            per step (:func:`~masterhelper.sim.compiled_run.applies`); False keeps the
+            Python loop (e.g. for a ``should_stop`` that must be polled every step).
     """
 
     def __init__(self, plant: Plant, controller: Allocator,
@@ -66,6 +75,7 @@ class Simulator:
         self.max_residual = float(max_residual)
         self.sensor = sensor if sensor is not None and not sensor.exact else None
         self.sensors, self.object_feedback = sensors, object_feedback
+        self.compiled_loop = True
         if sensors is not None:
             sensors.check_plant(plant)
 
@@ -101,6 +111,8 @@ class Simulator:
         if reset:
             plant.reset([ref.q[i][0] for i in range(m)], [ref.v[i][0] for i in range(m)],
                         ref.object_poses[0], ref.object_twists[0])
+        if compiled_run.applies(self):
+            return compiled_run.run(self, ref, progress, should_stop)
         outer = [x for x in (self.sensors, self.object_feedback) if x is not None]
         for x in outer:
             x.begin()
