@@ -20,6 +20,7 @@ from masterhelper.app import capacity as cap
 from masterhelper.app.runner import reference_for, run
 from masterhelper.app.scenario import load
 from masterhelper.cli import main
+from masterhelper.control.state import ReferenceSample, TeamState
 
 #: Unmet torque [N m] a run may show and still count as "nothing unmet" (round-off).
 RUN_UNMET_TOL = 1e-6
@@ -186,3 +187,36 @@ def test_capacity_is_the_interval_from_the_lightest_mass():
     assert ev.check(got.max_payload_kg, range(n)) is None
     for m in np.geomspace(got.max_payload_kg / 100, got.max_payload_kg, 12):
         assert ev.check(float(m), range(n)) is None
+
+
+class _PlainEvaluator(cap.Evaluator):
+    """The evaluator as it was before sharing: a new TeamState per step, per-arm lists
+    for every allocator, torques read from the per-arm steps."""
+
+    steps = 0
+
+    def step(self, ctrl, k):
+        _PlainEvaluator.steps += 1
+        ref = self.ref
+        q = [ref.q[p][k] for p in self.perm]
+        v = [ref.v[p][k] for p in self.perm]
+        a = [ref.a[p][k] for p in self.perm]
+        self.evaluations += 1
+        ctrl.reset()
+        step = ctrl.allocate(TeamState(ctrl.team, q, v), ReferenceSample(q, v, a))
+        for i, s in enumerate(step.arms):  # the per-arm objects agree with the flat torques
+            assert (s.tau == step.torques[i]).all()
+        return step
+
+
+@pytest.mark.parametrize("allocator", ["master-helper", "pseudo-inverse"])
+def test_shared_kinematics_and_flat_steps_give_the_same_capacity(ur5_short, allocator,
+                                                                 monkeypatch):
+    sc, ref = ur5_short
+    fast = cap.capacity(sc, ref, allocator, tolerance=1e-2)
+    monkeypatch.setattr("masterhelper.app.capacity_search.Evaluator", _PlainEvaluator)
+    plain = cap.capacity(sc, ref, allocator, tolerance=1e-2)
+    assert _PlainEvaluator.steps >= plain.evaluations > 0
+    assert fast.max_payload_kg == plain.max_payload_kg and fast.evaluations == plain.evaluations
+    assert fast.limiting == plain.limiting
+    np.testing.assert_array_equal(fast.margins, plain.margins)

@@ -6,6 +6,11 @@ coordinates), any applied torque exceeds its limit by more than
 :data:`LIMIT_TOL`, or the allocator raises :class:`InfeasibleAllocation`.
 Every step is history-free (:meth:`Allocator.reset` before it: the QP
 cold-starts), so the answer does not depend on the order instants are visited.
+
+A step's kinematics (:class:`~masterhelper.control.state.TeamState`) does not depend
+on the mass: it is made once per instant and shared by every mass. The compiled
+cascade is stepped on the reference's flat rows (no per-arm lists), and a step's
+torques are read as :attr:`Step.torques` (no per-arm objects).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.allocator import make_controller
+from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InfeasibleAllocation, MasterHelperError
 from ..model.payload import Payload
@@ -114,6 +120,11 @@ class Evaluator:
         self.times = np.asarray(ref.times)
         self.evaluations = 0
         self.joints = [joint_names(a) for a in self.arms]
+        # Per instant, in this order: the reference's state side by side (the compiled
+        # cascade's input) and the kinematics (any other allocator's), made on first use.
+        self._flat = [np.ascontiguousarray(np.concatenate([x[p] for p in self.perm], axis=1))
+                      for x in (ref.q, ref.v, ref.a)]
+        self._states: dict[int, TeamState] = {}
 
     def team(self, mass: float) -> Team:
         """The team carrying the payload scaled to ``mass`` [kg] (inertia scaled with it)."""
@@ -127,13 +138,19 @@ class Evaluator:
 
     def step(self, ctrl, k: int):
         """``allocate`` on reference instant k (state on the reference: feedback zero)."""
+        self.evaluations += 1
+        ctrl.reset()
+        if isinstance(ctrl, CompiledCascade):
+            Q, V, A = self._flat
+            return ctrl.compute(Q[k], V[k], Q[k], V[k], A[k])
         ref = self.ref
         q = [ref.q[p][k] for p in self.perm]
         v = [ref.v[p][k] for p in self.perm]
         a = [ref.a[p][k] for p in self.perm]
-        self.evaluations += 1
-        ctrl.reset()
-        return ctrl.allocate(TeamState(ctrl.team, q, v), ReferenceSample(q, v, a))
+        state = self._states.get(k)
+        if state is None:  # the arms' kinematics: the same at every mass
+            state = self._states[k] = TeamState(ctrl.team, q, v)
+        return ctrl.allocate(state, ReferenceSample(q, v, a))
 
     def violation(self, step, k: int) -> Violation | None:
         """The worst failure of one step, or None if it is carried."""
@@ -146,7 +163,7 @@ class Evaluator:
                 worst = Violation(k, float(self.times[k]), arm.name, self.joints[i][j],
                                   "unmet", float(unmet[j]))
             if arm.torque_limit is not None:
-                over = np.abs(L @ step.arms[i].tau) - arm.torque_limit
+                over = np.abs(L @ step.torques[i]) - arm.torque_limit
                 j = int(np.argmax(over))
                 if over[j] > LIMIT_TOL and (worst is None or over[j] > worst.amount):
                     worst = Violation(k, float(self.times[k]), arm.name, self.joints[i][j],
@@ -200,7 +217,7 @@ class Evaluator:
             for i, arm in enumerate(self.arms):
                 if arm.torque_limit is not None:
                     lim = arm.torque_limit
-                    out[i, k] = float(np.min((lim - np.abs(arm.limit_map @ step.arms[i].tau))
+                    out[i, k] = float(np.min((lim - np.abs(arm.limit_map @ step.torques[i]))
                                              / lim))
         return first, out
 
@@ -214,7 +231,7 @@ class Evaluator:
         for i, arm in enumerate(self.arms):
             if arm.torque_limit is None:
                 continue
-            margin = (arm.torque_limit - np.abs(arm.limit_map @ step.arms[i].tau)) \
+            margin = (arm.torque_limit - np.abs(arm.limit_map @ step.torques[i])) \
                 / arm.torque_limit
             j = int(np.argmin(margin))
             if margin[j] < best:
