@@ -129,14 +129,17 @@ class BaselineController(Allocator):
         F = self.split(w_O, tau0, J)
         self.last_object_wrench = w_O
         self.last_wrenches = F
-        return self.apply_squeeze(J, lambda extra: self.clip_split(tau0, J, F, extra),
-                                  state=state)
+        conditions = [state.task_condition(i) for i in range(team.m)]
+        return self.apply_squeeze(
+            J, lambda extra: self.clip_split(tau0, J, F, extra, conditions), state=state)
 
     def clip_split(self, tau0: list[np.ndarray], J: list[np.ndarray], F: np.ndarray,
-                   extra: list[np.ndarray] | None = None) -> Step:
+                   extra: list[np.ndarray] | None = None,
+                   conditions: list[float] | None = None) -> Step:
         """Every arm's ``tau0_i + J_i^T f_i`` (plus ``extra[i]``: the squeeze's
         ``J_i^T s_i``, :meth:`Allocator.apply_squeeze`), clipped at its limits;
-        what is clipped off is unmet."""
+        what is clipped off is unmet. ``conditions``: each ``J_i``'s condition number
+        if known (:meth:`TeamState.task_condition`), else computed here."""
         team = self.team
         steps, unmet = [], []
         zero = np.zeros(team.dim)
@@ -151,7 +154,8 @@ class BaselineController(Allocator):
                                  deficit=deficit, wrench_missing=zero.copy(),
                                  handed_on=zero.copy(), saturated=saturated,
                                  untransmitted=deficit.copy(),
-                                 condition=condition_number(J[i])))
+                                 condition=(condition_number(J[i]) if conditions is None
+                                            else conditions[i])))
         return Step(steps, unmet)
 
 

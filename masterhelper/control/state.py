@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..model.team import Team
+from .step import condition_number
 
 
 @dataclass
@@ -56,6 +57,7 @@ class TeamState:
         self._placement: list[pin.SE3 | None] = [None] * m
         self._jacobian: list[np.ndarray | None] = [None] * m
         self._drift: list[np.ndarray | None] = [None] * m
+        self._condition: list[float | None] = [None] * m
 
     def _velocity_pass(self, i: int) -> None:
         arm = self.team.arms[i]
@@ -88,6 +90,12 @@ class TeamState:
     def task_jacobian(self, i: int) -> np.ndarray:
         """The task rows of :meth:`tool_jacobian`, shape (dim, nv_i)."""
         return self.tool_jacobian(i)[self.team.rows]
+
+    def task_condition(self, i: int) -> float:
+        """:func:`~masterhelper.control.step.condition_number` of :meth:`task_jacobian`."""
+        if self._condition[i] is None:
+            self._condition[i] = condition_number(self.task_jacobian(i))
+        return self._condition[i]
 
     def tool_drift(self, i: int) -> np.ndarray:
         """Arm i's tool acceleration at zero joint acceleration, ``J̇ q̇``, LOCAL, shape (6,)."""
