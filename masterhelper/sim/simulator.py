@@ -93,7 +93,9 @@ class Simulator:
         Args:
             ref: Reference sampled at the control period.
             progress: Called as ``progress(k, N)`` now and then.
-            should_stop: Polled each step; True ends the run early (log marked incomplete).
+            should_stop: Polled each step (by the compiled loop, every ~100 ms of wall
+                time; set :attr:`compiled_loop` False to poll every step); True ends the
+                run early (log marked incomplete).
             reset: Put the plant on the reference's first sample first (False: go on
                 from where it is, e.g. after a settle, :mod:`masterhelper.sim.settle`).
 
