@@ -23,8 +23,11 @@ def _cli(*args, **kw):
 
 def test_sigint_writes_the_partial_log_and_an_incomplete_summary(tmp_path):
     out = tmp_path / "run"
-    # A fine simulation step makes the run long enough to interrupt mid-way.
-    proc = _cli("run", "paper_planar", "--set", "simulation.dt=1e-5", "--out", str(out),
+    # A fine simulation step of the Euler plant (100 sub-steps per control period)
+    # makes the run long enough to interrupt mid-way (it runs in the compiled loop,
+    # which polls for the interrupt between its chunks).
+    proc = _cli("run", "paper_planar", "--set", "simulation.dt=1e-5", "--set",
+                "plant.pinocchio.integrator=euler", "--out", str(out),
                 "--no-replay", "--no-plots")
     # Progress lines (stderr is a pipe: one per 10 %) say the simulation has begun.
     line = proc.stderr.readline()
