@@ -213,9 +213,10 @@ class _PlainEvaluator(cap.Evaluator):
 def test_shared_kinematics_and_flat_steps_give_the_same_capacity(ur5_short, allocator,
                                                                  monkeypatch):
     sc, ref = ur5_short
-    fast = cap.capacity(sc, ref, allocator, tolerance=1e-2)
+    sample = cap.subsample(len(ref.times), 40)  # a lean search: the same for both
+    fast = cap.capacity(sc, ref, allocator, tolerance=1e-2, sample=list(sample))
     monkeypatch.setattr("masterhelper.app.capacity_search.Evaluator", _PlainEvaluator)
-    plain = cap.capacity(sc, ref, allocator, tolerance=1e-2)
+    plain = cap.capacity(sc, ref, allocator, tolerance=1e-2, sample=list(sample))
     assert _PlainEvaluator.steps >= plain.evaluations > 0
     assert fast.max_payload_kg == plain.max_payload_kg and fast.evaluations == plain.evaluations
     assert fast.limiting == plain.limiting

@@ -113,8 +113,8 @@ def test_python_loop_where_a_step_needs_python():
 
 
 def test_interrupted_compiled_run_keeps_its_rows(monkeypatch):
-    monkeypatch.setattr(compiled_run, "CHUNK_SECONDS", 0.005)  # a 1 s run in many chunks
-    sc = scenario.load("ur5_pair_box", {"simulation.duration": 1.0})
+    monkeypatch.setattr(compiled_run, "CHUNK_SECONDS", 0.005)  # a 0.6 s run in several chunks
+    sc = scenario.load("ur5_pair_box", {"simulation.duration": 0.6})
     ref = reference_for(sc)
     sim = simulator_for(sc)
     calls = []

@@ -44,7 +44,7 @@ def applies(sim) -> bool:
     """Whether :func:`run` can run ``sim`` (a
     :class:`~masterhelper.sim.simulator.Simulator`): nothing of it needs Python per step."""
     ctrl, plant = sim.controller, sim.plant
-    return (getattr(sim, "compiled_loop", True)
+    return (sim.compiled_loop
             and isinstance(ctrl, CompiledCascade)
             and type(ctrl).compute_flat is CompiledCascade.compute_flat
             and type(ctrl).route is CompiledCascade.route
