@@ -8,7 +8,10 @@ The compiled cascade (:class:`~masterhelper.control.compiled.CompiledCascade`,
 the default controller) runs on flat arrays: the measured state and the
 reference sample (all arms side by side) go into its ``compute_flat``, and the
 log is written from the flat outputs it fills, with no Python object per arm
-per step. Every other allocator runs through ``allocate``
+per step. In the default configuration (that cascade on the rigid closed chain,
+no sensor model, no scenario sensors, no object feedback) the whole loop below
+runs compiled instead, in chunks (:mod:`~masterhelper.sim.compiled_run`, the
+same log); this loop is its specification. Every other allocator runs through ``allocate``
 (:class:`~masterhelper.control.state.TeamState`, its kinematics computed once)
 and its :class:`~masterhelper.control.step.Step`; the log is the same either way.
 """
@@ -26,6 +29,7 @@ from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InvalidValue, MasterHelperError
 from ..motion.planning import Reference
+from . import compiled_run
 from .log import Log, Recorder
 from .plant import Plant
 from .sensor import Sensor
@@ -51,6 +55,11 @@ class Simulator:
         squeeze_feedback: An outer loop that retargets the controller's squeeze from
             the wrist F/T readings (:mod:`masterhelper.control.squeeze_feedback`);
             none if None.
+
+    Attributes:
+        compiled_loop: Whether :meth:`run` may run compiled where nothing needs Python
+            per step (:func:`~masterhelper.sim.compiled_run.applies`); False keeps the
+            Python loop (e.g. for a ``should_stop`` that must be polled every step).
     """
 
     def __init__(self, plant: Plant, controller: Allocator,
@@ -70,6 +79,7 @@ class Simulator:
         self.sensor = sensor if sensor is not None and not sensor.exact else None
         self.sensors, self.object_feedback = sensors, object_feedback
         self.squeeze_feedback = squeeze_feedback
+        self.compiled_loop = True
         if sensors is not None:
             sensors.check_plant(plant)
 
@@ -87,7 +97,9 @@ class Simulator:
         Args:
             ref: Reference sampled at the control period.
             progress: Called as ``progress(k, N)`` now and then.
-            should_stop: Polled each step; True ends the run early (log marked incomplete).
+            should_stop: Polled each step (by the compiled loop, every ~100 ms of wall
+                time; set :attr:`compiled_loop` False to poll every step); True ends the
+                run early (log marked incomplete).
             reset: Put the plant on the reference's first sample first (False: go on
                 from where it is, e.g. after a settle, :mod:`masterhelper.sim.settle`).
 
@@ -105,6 +117,8 @@ class Simulator:
         if reset:
             plant.reset([ref.q[i][0] for i in range(m)], [ref.v[i][0] for i in range(m)],
                         ref.object_poses[0], ref.object_twists[0])
+        if compiled_run.applies(self):
+            return compiled_run.run(self, ref, progress, should_stop)
         outer = [x for x in (self.sensors, self.object_feedback, self.squeeze_feedback)
                  if x is not None]
         for x in outer:
