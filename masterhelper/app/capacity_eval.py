@@ -63,6 +63,8 @@ class Violation:
         joint: Joint name, limit coordinate index order (None as ``arm``).
         kind: "unmet", "over limit" or "infeasible".
         amount: Unmet torque, excess over the limit, or the QP's deficit [N m].
+        s: For a step at a path state (:meth:`Evaluator.check_state`), its path
+            parameter (``k`` is then -1 and ``t`` NaN); None otherwise.
     """
 
     k: int
@@ -71,6 +73,7 @@ class Violation:
     joint: str | None
     kind: str
     amount: float
+    s: float | None = None
 
 
 def joint_names(arm) -> list[str]:
@@ -128,29 +131,64 @@ class Evaluator:
     def step(self, ctrl, k: int):
         """``allocate`` on reference instant k (state on the reference: feedback zero)."""
         ref = self.ref
-        q = [ref.q[p][k] for p in self.perm]
-        v = [ref.v[p][k] for p in self.perm]
-        a = [ref.a[p][k] for p in self.perm]
+        return self.step_at(ctrl, [ref.q[p][k] for p in self.perm],
+                            [ref.v[p][k] for p in self.perm], [ref.a[p][k] for p in self.perm])
+
+    def step_at(self, ctrl, q: Sequence[np.ndarray], v: Sequence[np.ndarray],
+                a: Sequence[np.ndarray]):
+        """``allocate`` (after :meth:`Allocator.reset`) with the measured state on the
+        reference ``(q, v, a)`` (feedback zero).
+
+        Args:
+            ctrl: The allocator (:meth:`controller`).
+            q, v, a: Per arm in this evaluator's cascade order, the reference
+                configuration (nq_i,), velocity (nv_i,) and acceleration (nv_i,).
+        """
         self.evaluations += 1
         ctrl.reset()
         return ctrl.allocate(TeamState(ctrl.team, q, v), ReferenceSample(q, v, a))
 
-    def violation(self, step, k: int) -> Violation | None:
-        """The worst failure of one step, or None if it is carried."""
+    def check_state(self, ctrl, q: Sequence[np.ndarray], v: Sequence[np.ndarray],
+                    a: Sequence[np.ndarray], s: float | None = None,
+                    limit_scale: float = 1.0) -> Violation | None:
+        """One history-free step at an arbitrary reference state: its worst failure
+        (``k = -1``, ``t`` NaN, ``s`` as given), or None if it is carried.
+
+        Args:
+            ctrl, q, v, a: As :meth:`step_at` (per arm in cascade order).
+            s: The path parameter the state belongs to, recorded in the Violation.
+            limit_scale: The torque limits are checked scaled by this factor.
+        """
+        try:
+            step = self.step_at(ctrl, q, v, a)
+        except InfeasibleAllocation as exc:
+            return Violation(-1, math.nan, None, None, "infeasible", float(exc.deficit), s)
+        return self.violation(step, -1, limit_scale=limit_scale, s=s)
+
+    def violation(self, step, k: int, *, limit_scale: float = 1.0,
+                  s: float | None = None) -> Violation | None:
+        """The worst failure of one step, or None if it is carried.
+
+        Args:
+            step: The step (:meth:`step`).
+            k: Its instant (-1 for a path state: ``t`` is then NaN).
+            limit_scale: The torque limits are checked scaled by this factor.
+            s: Path parameter recorded in the Violation.
+        """
         worst = None
+        t = float(self.times[k]) if k >= 0 else math.nan
         for i, arm in enumerate(self.arms):
             L = arm.limit_map
             unmet = np.abs(L @ step.unmet[i]) if i < len(step.unmet) else np.zeros(arm.nv)
             j = int(np.argmax(unmet))
             if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
-                worst = Violation(k, float(self.times[k]), arm.name, self.joints[i][j],
-                                  "unmet", float(unmet[j]))
+                worst = Violation(k, t, arm.name, self.joints[i][j], "unmet", float(unmet[j]), s)
             if arm.torque_limit is not None:
-                over = np.abs(L @ step.arms[i].tau) - arm.torque_limit
+                over = np.abs(L @ step.arms[i].tau) - limit_scale * arm.torque_limit
                 j = int(np.argmax(over))
                 if over[j] > LIMIT_TOL and (worst is None or over[j] > worst.amount):
-                    worst = Violation(k, float(self.times[k]), arm.name, self.joints[i][j],
-                                      "over limit", float(over[j]))
+                    worst = Violation(k, t, arm.name, self.joints[i][j], "over limit",
+                                      float(over[j]), s)
         return worst
 
     def check(self, mass: float, instants: Sequence[int],

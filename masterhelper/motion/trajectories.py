@@ -20,6 +20,7 @@ decorator.
 
 from __future__ import annotations
 
+import copy
 import math
 from abc import ABC
 from collections.abc import Sequence
@@ -110,6 +111,21 @@ class Trajectory(ABC):
         pose, d1, d2 = self.path(s)
         return pose, d1 * ds, d2 * (ds * ds) + d1 * dds
 
+    def retimed(self, timing: Timing) -> Trajectory:
+        """The same path with another timing: a shallow copy whose ``timing`` is
+        ``timing`` and ``duration`` its duration (the path and what it reads are
+        shared, so ``path(s)`` is unchanged and ``sample`` composes it with
+        ``timing``)."""
+        out = copy.copy(self)
+        out.timing = timing
+        out.duration = float(timing.duration)
+        return out
+
+    def native_timing(self) -> bool:
+        """Whether :attr:`timing` is the one the type built (so a closed-form
+        :meth:`sample` of the subclass applies), not one given by :meth:`retimed`."""
+        return self.timing is getattr(self, "_built_timing", None)
+
 
 @register_trajectory
 class Sinusoid(Trajectory):
@@ -146,11 +162,13 @@ class Sinusoid(Trajectory):
         self.omega, self.t0, self.duration = float(omega), float(t0), float(duration)
         if not self.duration > 0:
             raise InvalidValue("trajectory.duration", duration, "duration must be > 0 s")
-        self.timing = LinearTiming(self.duration)
+        #: The file's duration, which the path's geometry is defined over.
+        self.span = self.duration
+        self.timing = self._built_timing = LinearTiming(self.duration)
 
     def path(self, s: float):
-        """``s = t / duration``: the sinusoid over its duration (see :meth:`Trajectory.path`)."""
-        T = self.duration
+        """``s = t / span``: the sinusoid over its duration (see :meth:`Trajectory.path`)."""
+        T = self.span
         phase = self.omega * (min(max(s, 0.0), 1.0) * T - self.t0)
         R = self.center.rotation
         p = self.center.translation + self.amplitude * math.sin(phase)
@@ -161,6 +179,8 @@ class Sinusoid(Trajectory):
         return pin.SE3(R, p), d1, d2
 
     def sample(self, t: float):
+        if not self.native_timing():
+            return super().sample(t)
         # Its own closed form (the composition of path and timing up to round-off).
         s = min(max(t, 0.0), self.duration)
         phase = self.omega * (s - self.t0)
@@ -205,7 +225,7 @@ class MinimumJerk(Trajectory):
         if not self.duration > 0:
             raise InvalidValue("trajectory.duration", duration, "duration must be > 0 s")
         self.xi = pin.log6(self.start.actInv(self.goal)).vector
-        self.timing = MinimumJerkTiming(self.duration)
+        self.timing = self._built_timing = MinimumJerkTiming(self.duration)
 
     def path(self, s: float):
         """The geodesic ``start · exp6(s xi)``; d1 = xi, d2 = 0 (see :meth:`Trajectory.path`)."""
@@ -213,6 +233,8 @@ class MinimumJerk(Trajectory):
         return self.start * pin.exp6(pin.Motion(s * self.xi)), self.xi.copy(), np.zeros(6)
 
     def sample(self, t: float):
+        if not self.native_timing():
+            return super().sample(t)
         # Its own closed form (the composition of path and timing up to round-off).
         T = self.duration
         tau = min(max(t / T, 0.0), 1.0)
