@@ -10,6 +10,7 @@ cold-starts), so the answer does not depend on the order instants are visited.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -85,6 +86,16 @@ def joint_names(arm) -> list[str]:
     return names
 
 
+def derated(arm, derate: float):
+    """``arm`` with its torque limits scaled by ``1 - derate`` (a shallow copy; the
+    arm itself if ``derate`` is 0 or it has no limits)."""
+    if not derate or arm.torque_limit is None:
+        return arm
+    out = copy.copy(arm)
+    out.torque_limit = np.asarray(arm.torque_limit, dtype=float) * (1.0 - float(derate))
+    return out
+
+
 class Evaluator:
     """One allocator at one cascade order, evaluated on the planned reference states.
 
@@ -94,18 +105,21 @@ class Evaluator:
             in the scenario's cascade order.
         allocator: A registered allocator name.
         order: Arm names, master first; the scenario's order if None.
+        derate: Every arm's torque limits scaled by ``1 - derate`` (0 <= derate < 1),
+            for the allocator and the checks alike (``retime``'s margin).
 
     Attributes:
         evaluations: ``allocate`` calls made so far.
     """
 
     def __init__(self, scenario: Scenario, ref: Reference, allocator: str,
-                 order: Sequence[str] | None = None):
+                 order: Sequence[str] | None = None, derate: float = 0.0):
         team = scenario.team
         names = [a.name for a in team.arms]
         order = list(order) if order is not None else names
         self.perm = [names.index(n) for n in order]
-        self.arms = [team.arms[p] for p in self.perm]
+        self.derate = float(derate)
+        self.arms = [derated(team.arms[p], self.derate) for p in self.perm]
         self.grasps = [team.grasps[p] for p in self.perm]
         self.kp = [scenario.kp[p] for p in self.perm]
         self.kd = [scenario.kd[p] for p in self.perm]
@@ -177,14 +191,17 @@ class Evaluator:
         """
         worst = None
         t = float(self.times[k]) if k >= 0 else math.nan
+        # Step.torques and Step.unmet, not Step.arms: a compiled step builds its ArmSteps
+        # (condition numbers included) on first access, which costs more than the step.
+        torques, unmets = step.torques, step.unmet
         for i, arm in enumerate(self.arms):
             L = arm.limit_map
-            unmet = np.abs(L @ step.unmet[i]) if i < len(step.unmet) else np.zeros(arm.nv)
+            unmet = np.abs(L @ unmets[i]) if i < len(unmets) else np.zeros(arm.nv)
             j = int(np.argmax(unmet))
             if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
                 worst = Violation(k, t, arm.name, self.joints[i][j], "unmet", float(unmet[j]), s)
             if arm.torque_limit is not None:
-                over = np.abs(L @ step.arms[i].tau) - limit_scale * arm.torque_limit
+                over = np.abs(L @ torques[i]) - limit_scale * arm.torque_limit
                 j = int(np.argmax(over))
                 if over[j] > LIMIT_TOL and (worst is None or over[j] > worst.amount):
                     worst = Violation(k, t, arm.name, self.joints[i][j], "over limit",

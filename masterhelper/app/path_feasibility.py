@@ -76,7 +76,8 @@ class PathFeasibility:
             arms in the scenario's order.
         mass: Payload mass [kg] (inertia scaled with it); the scenario's if None.
         order: Cascade order, master first; the scenario's if None.
-        margin: Torque limits are checked scaled by ``1 - margin`` (0 <= margin < 1).
+        margin: Torque limits scaled by ``1 - margin`` (0 <= margin < 1), for the
+            allocator and the checks alike (:class:`Evaluator`'s ``derate``).
 
     Attributes:
         evaluator: The :class:`Evaluator` (on the table's reference: ``times`` = s).
@@ -87,28 +88,33 @@ class PathFeasibility:
                  mass: float | None = None, order: Sequence[str] | None = None,
                  margin: float = 0.0):
         self.scenario, self.table = scenario, table
-        self.evaluator = Evaluator(scenario, table.reference, allocator, order)
+        self.evaluator = Evaluator(scenario, table.reference, allocator, order, derate=margin)
         self.mass = float(scenario.team.payload.mass if mass is None else mass)
         self.ctrl = self.evaluator.controller(self.mass)
         self.margin = float(margin)
-        self.scale = 1.0 - self.margin
         self.affine_allocator = allocator in AFFINE_ALLOCATORS
         self.models = [a.model for a in scenario.team.arms]
         self.perm = self.evaluator.perm
+        self._at: tuple | None = None
 
     # ------------------------------------------------------------- states
     def state(self, s: float, u: float, x: float):
         """The reference ``(q, v, a)`` at (s, u, x), per arm in cascade order."""
-        q, v, a = self.table.sample(s, u, x, self.models)
-        p = self.perm
-        return [q[i] for i in p], [v[i] for i in p], [a[i] for i in p]
+        s = float(s)
+        if self._at is None or self._at[0] != s:  # the interpolation at s, kept for the next
+            q, dq, ddq = self.table.at(s, self.models)
+            p = self.perm
+            self._at = (s, [q[i] for i in p], [dq[i] for i in p], [ddq[i] for i in p])
+        _, q, dq, ddq = self._at
+        x = max(float(x), 0.0)
+        rate = math.sqrt(x)
+        return q, [d * rate for d in dq], [d * float(u) + dd * x for d, dd in zip(dq, ddq)]
 
     def check(self, s: float, u: float, x: float) -> Violation | None:
         """The worst failure of the allocator at path state (s, u = s̈, x = ṡ²)
         (``Violation.s`` = s), or None if it is carried."""
         q, v, a = self.state(s, u, x)
-        return self.evaluator.check_state(self.ctrl, q, v, a, s=float(s),
-                                          limit_scale=self.scale)
+        return self.evaluator.check_state(self.ctrl, q, v, a, s=float(s))
 
     def required(self, s: float, u: float, x: float) -> list[np.ndarray]:
         """Per arm (cascade order), the torques before clipping in limit coordinates,
@@ -129,7 +135,7 @@ class PathFeasibility:
                 for j in range(a.nv):
                     if math.isfinite(a.torque_limit[j]):
                         rows.append(offset + j)
-                        limit.append(self.scale * a.torque_limit[j])
+                        limit.append(a.torque_limit[j])
                         arm.append(a.name)
                         joint.append(self.evaluator.joints[i][j])
             offset += a.nv

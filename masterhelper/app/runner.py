@@ -48,6 +48,7 @@ from .outputs import (
 from .provenance import provenance
 from .replay import RunView, write_run_replay
 from .replay_story import run_arrays
+from .retime import fastest_scenario, retime_note
 from .scenario import Scenario
 from .verdict import Verdict, add_verdict
 
@@ -160,10 +161,12 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     plots and replay.html. A run stopped by Ctrl-C, SIGTERM or divergence still
     writes the log up to that point and a summary with ``"complete": false``.
 
-    The planned reference is checked against the joint velocity and position
-    limits first (each crossing passed to ``warn``, and listed in the summary's
-    ``limits.reference``); with ``limits.on_violation = "stop"`` the run ends
-    at the first control instant the plant is beyond a limit. The summary
+    With ``trajectory.timing = "fastest"`` the path is first retimed for the
+    run's allocator (:func:`~masterhelper.app.retime.fastest_scenario`; the
+    summary's ``retime``). The planned reference is checked against the joint
+    velocity and position limits first (each crossing passed to ``warn``, and
+    listed in the summary's ``limits.reference``); with ``limits.on_violation =
+    "stop"`` the run ends at the first control instant the plant is beyond a limit. The summary
     holds the verdict (``followed``, :mod:`masterhelper.app.verdict`) and the
     provenance (:mod:`masterhelper.app.provenance`).
 
@@ -185,6 +188,11 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     check_fresh(out_dir, overwrite)
     # control.order = "auto": the best master-helper order (else the scenario as it is)
     scenario, order_search = resolve_order(scenario)
+    retimed = None
+    if scenario.timing == "fastest":  # the path on the allocator's fastest timing
+        scenario, retimed = fastest_scenario(scenario, allocator)
+        if warn is not None:
+            warn(retime_note(retimed, scenario))
     ref = reference_for(scenario)
     planned = reference_crossings(scenario, ref)
     if warn is not None:
@@ -225,6 +233,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                           on_violation=scenario.on_violation, reference_crossings=planned,
                           stop_crossing=None if watch is None else watch.crossing)
     summary["payload_mass_kg"] = float(scenario.team.payload.mass)
+    if retimed is not None:
+        summary["retime"] = retimed.as_json(profile=False)
     if ref.starts:  # arms without ik_seed: the posture the planner chose
         summary["ik_starts"] = {name: {"q": [float(x) for x in c.q], "start": c.label,
                                        "tried": c.tried, "converged": c.converged}

@@ -71,6 +71,9 @@ class Scenario:
         on_violation: ``limits.on_violation``: "report" or "stop".
         tolerance_m: ``tracking.tolerance_m``, the object error a followed run stays within [m].
         unmet_tolerance_Nm: ``tracking.unmet_tolerance_Nm`` [N m].
+        timing: ``trajectory.timing``: "fastest" (``run`` and ``check`` retime the path
+            first, :func:`masterhelper.app.retime.fastest_scenario`) or the type's own.
+        duration_given: ``simulation.duration`` is set (else it follows the trajectory's).
         overrides: The ``--set`` overrides applied to the file (dotted key -> value).
         raw: The parsed TOML (overrides applied).
     """
@@ -103,6 +106,8 @@ class Scenario:
     on_violation: str = "report"
     tolerance_m: float = 0.01
     unmet_tolerance_Nm: float = 1e-6
+    timing: str = "auto"
+    duration_given: bool = False
     overrides: dict = field(default_factory=dict)
     raw: dict = field(repr=False, default_factory=dict)
 

@@ -124,7 +124,8 @@ class Builder(ArmBuilder, SensingBuilder):
             robust_options=robust_options, order_auto=order_auto, squeeze_N=squeeze,
             sensors=sensors, object_feedback=object_feedback, settle=settle,
             on_violation=limits["on_violation"], tolerance_m=tracking["tolerance_m"],
-            unmet_tolerance_Nm=tracking["unmet_tolerance_Nm"], raw=self.raw)
+            unmet_tolerance_Nm=tracking["unmet_tolerance_Nm"], timing=self.timing,
+            duration_given=sim["duration"] is not None, raw=self.raw)
 
     def squeeze(self, value, team: Team) -> list[float] | None:
         """``control.squeeze_N``, one tension per member of the team's virtual linkage."""
@@ -253,6 +254,13 @@ class Builder(ArmBuilder, SensingBuilder):
             self.fail("trajectory.type", f"expected {names}, got {kind!r}")
         cls = TRAJECTORIES[kind]
         spec = self.section(table, cls.schema(), "trajectory", what=f"a {kind}")
+        timing = spec["timing"]
+        if timing not in cls.TIMINGS:
+            hint = close_matches(str(timing), cls.TIMINGS)
+            sug = f"; did you mean {hint[0]!r}?" if hint else ""
+            self.fail("trajectory.timing", f"expected one of {cls.TIMINGS} for a {kind}, got "
+                      f"{timing!r}{sug}")
+        self.timing = timing
         return self.guard("trajectory", lambda: cls.from_spec(spec, spec["duration"]))
 
 

@@ -23,6 +23,7 @@ from . import (
     compare,
     demo,
     replay,
+    retime,
     ros2,
     ros2_sim,
     run,
@@ -52,13 +53,14 @@ examples:
   masterhelper verify scenarios/paper_planar.toml
   masterhelper run ur5_ring --set ring.m=4      override a scenario key
   masterhelper compare paper_planar             every allocator side by side
+  masterhelper retime ur5_pair_box --allocators all   the fastest timing per allocator
   masterhelper replay runs/paper_planar --live  stream to a meshcat server
 """
 
 #: Command modules by name, in ``--help`` order.
 COMMANDS = {"run": run, "verify": verify, "check": check, "compare": compare,
             "scenarios": scenarios, "replay": replay, "demo": demo, "sweep": sweep,
-            "capacity": capacity, "ros2": ros2, "ros2-sim": ros2_sim}
+            "capacity": capacity, "retime": retime, "ros2": ros2, "ros2-sim": ros2_sim}
 
 
 def build_parser() -> argparse.ArgumentParser:

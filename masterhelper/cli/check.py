@@ -6,12 +6,15 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..app.retime import fastest_scenario, retime_note
 from ..app.runner import reference_crossings, reference_for
 from .common import EXIT_FAILED, EXIT_OK, add_scenario_arguments, load_scenario, on_trajectory
 
 HELP = ("validate a scenario file and its path through every arm's workspace (inverse "
         "kinematics) and joint velocity and position limits, without simulating; exit 1 "
-        "(one line per crossing) when the planned reference crosses a limit")
+        "(one line per crossing) when the planned reference crosses a limit. With "
+        "trajectory.timing = \"fastest\" the path is retimed first (as `retime` does, for the "
+        "scenario's allocator)")
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -20,6 +23,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args)
+    if sc.timing == "fastest":  # check the path on the scenario allocator's fastest timing
+        with on_trajectory(sc):
+            sc, retimed = fastest_scenario(sc)
+        print(f"masterhelper: note: {retime_note(retimed, sc)}", file=sys.stderr)
     with on_trajectory(sc):  # the path must stay in every arm's workspace
         ref = reference_for(sc)
     for name, choice in ref.starts.items():  # arms without ik_seed: the start chosen

@@ -32,7 +32,7 @@ import pinocchio as pin
 from ..errors import InvalidValue
 from ..keys import Key
 from ..registry import Registry
-from .timing import LinearTiming, MinimumJerkTiming, Timing
+from .timing import LinearTiming, MinimumJerkTiming, SineTiming, Timing
 
 #: Trajectory classes by their scenario ``trajectory.type``.
 TRAJECTORIES: Registry[Trajectory] = Registry("trajectory type", "trajectory.type", "type_name")
@@ -61,8 +61,11 @@ class Trajectory(ABC):
     type_name: ClassVar[str] = ""
     #: One line for the README.
     summary: ClassVar[str] = ""
-    #: Scenario keys of this type besides ``type`` and ``duration``.
+    #: Scenario keys of this type besides ``type``, ``duration`` and ``timing``.
     KEYS: ClassVar[dict[str, Key]] = {}
+    #: The ``trajectory.timing`` values of this type: "auto" (its own timing over
+    #: ``duration``) and "fastest" (``run`` and ``check`` retime the path first).
+    TIMINGS: ClassVar[tuple[str, ...]] = ("auto", "fastest")
 
     @classmethod
     def schema(cls) -> dict[str, Key]:
@@ -71,6 +74,10 @@ class Trajectory(ABC):
         return {"type": Key("str", None, names, required=True),
                 "duration": Key("float", None, "length of the motion [s]", required=True,
                                 positive=True),
+                "timing": Key("str", "auto", "\"auto\" (the type's own timing over duration) "
+                              "or \"fastest\" (`run` and `check` first retime the path: the "
+                              "fastest timing the team keeps with the run's allocator, as "
+                              "`masterhelper retime` computes it)"),
                 **cls.KEYS}
 
     @classmethod
@@ -134,6 +141,15 @@ class Sinusoid(Trajectory):
     The paper's motion (Gao & Cheng 1991, Section 6) is ``A = (0.5, 0.5, 0)`` m,
     ``omega = pi/2`` rad/s, ``t0 = 1`` s over t in [0, 2] s.
 
+    As a path: where sin is monotone over the motion (the phase crosses no
+    turning point inside it, as in the paper's), the path is the straight
+    segment ``c + A (sin phi0 + s (sin phi1 - sin phi0))``, whose tangent never
+    vanishes (a retiming needs that: the phase parameter's ``d1 ∝ cos`` is zero
+    where the paper's motion starts and ends), with the timing
+    :class:`~masterhelper.motion.timing.SineTiming`; otherwise the path
+    parameter is the phase, ``s = t / duration`` (:class:`LinearTiming`). Either
+    way ``sample(t)`` is the closed form above.
+
     Args:
         center: Placement of O at ``sin = 0`` (its rotation is kept throughout).
         amplitude: A, shape (3,) [m], in world axes.
@@ -164,13 +180,26 @@ class Sinusoid(Trajectory):
             raise InvalidValue("trajectory.duration", duration, "duration must be > 0 s")
         #: The file's duration, which the path's geometry is defined over.
         self.span = self.duration
-        self.timing = self._built_timing = LinearTiming(self.duration)
+        phases = sorted((-self.omega * self.t0, self.omega * (self.duration - self.t0)))
+        #: Whether the path is the straight segment (sin monotone over the motion).
+        self.straight = self.omega != 0 and _monotone_sine(*phases)
+        if self.straight:
+            self.timing = self._built_timing = SineTiming(self.duration, self.omega, self.t0)
+            self.sin0, self.sin_span = self.timing.sin0, self.timing.span
+        else:
+            self.timing = self._built_timing = LinearTiming(self.duration)
 
     def path(self, s: float):
-        """``s = t / span``: the sinusoid over its duration (see :meth:`Trajectory.path`)."""
-        T = self.span
-        phase = self.omega * (min(max(s, 0.0), 1.0) * T - self.t0)
+        """The straight segment (``straight``) or the phase ``omega (s span - t0)``
+        (see the class and :meth:`Trajectory.path`)."""
+        s = min(max(s, 0.0), 1.0)
         R = self.center.rotation
+        if self.straight:
+            p = self.center.translation + self.amplitude * (self.sin0 + s * self.sin_span)
+            d1 = np.concatenate([R.T @ (self.amplitude * self.sin_span), np.zeros(3)])
+            return pin.SE3(R, p), d1, np.zeros(6)
+        T = self.span
+        phase = self.omega * (s * T - self.t0)
         p = self.center.translation + self.amplitude * math.sin(phase)
         d1 = np.concatenate([R.T @ (self.amplitude * self.omega * T * math.cos(phase)),
                              np.zeros(3)])
@@ -244,3 +273,10 @@ class MinimumJerk(Trajectory):
         dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2 * moving
         pose = self.start * pin.exp6(pin.Motion(s * self.xi))
         return pose, ds * self.xi, dds * self.xi
+
+
+def _monotone_sine(lo: float, hi: float) -> bool:
+    """Whether no turning point of sin, ``(k + 1/2) pi``, lies strictly inside (lo, hi)."""
+    eps = 1e-9 * max(1.0, abs(lo), abs(hi))
+    k = math.ceil((lo + eps) / math.pi - 0.5)  # first turning point above lo
+    return (k + 0.5) * math.pi >= hi - eps

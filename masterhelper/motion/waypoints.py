@@ -43,8 +43,9 @@ from .trajectories import Trajectory, register_trajectory
 
 #: Length [m] one radian of rotation counts for in the chord-length knots.
 ROTATION_LENGTH = 0.1
-#: ``trajectory.timing`` values of a waypoint path ("auto": "times" if times are given).
-TIMINGS = ("auto", "min-jerk", "times")
+#: ``trajectory.timing`` values of a waypoint path ("auto": "times" if times are given;
+#: "fastest": retimed by ``run``, the path as with "auto").
+TIMINGS = ("auto", "min-jerk", "times", "fastest")
 #: Step of the central difference of Jexp3 along r' [rad] (relative to |r'| when above 1).
 JEXP3_STEP = 1e-5
 #: Largest rotation from the first waypoint [rad] the rotation spline may reach.
@@ -169,9 +170,11 @@ class Waypoints(Trajectory):
                          "rad, t = time s }, ...], two or more; t for all (first 0, increasing, "
                          "last = duration) or none", required=True),
         "timing": Key("str", "auto", "\"min-jerk\" (rest to rest over duration along the "
-                      "chord-length path), \"times\" (each waypoint at its t), or \"auto\" "
-                      "(\"times\" when times are given)"),
+                      "chord-length path), \"times\" (each waypoint at its t), \"auto\" "
+                      "(\"times\" when times are given), or \"fastest\" (the path of "
+                      "\"auto\", retimed by `run` and `check` as `masterhelper retime` does)"),
     }
+    TIMINGS = TIMINGS  # the module's (the class body reads the global here)
 
     @classmethod
     def from_spec(cls, spec: dict, duration: float) -> Waypoints:
