@@ -3,12 +3,14 @@
 Unit tier: the table's interpolation (exact at grid points, derivatives by
 finite differences in s), its composition with a timing against the planner on
 the timed trajectory, the affinity of the affine allocators' torques in
-(s̈, ṡ²), and the ends of the s̈ intervals and of the velocity bound.
+(s̈, ṡ²), the ends of the s̈ intervals and of the velocity bound; the timings a
+retimed path runs on (tabulated, on the control grid) and the sinusoid's paths.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from masterhelper.app.path_feasibility import AFFINE_ALLOCATORS, PathFeasibility
@@ -16,6 +18,8 @@ from masterhelper.app.scenario import load
 from masterhelper.errors import InvalidValue
 from masterhelper.motion.path_table import plan_path
 from masterhelper.motion.planning import plan
+from masterhelper.motion.timing import TabulatedTiming, on_control_grid
+from masterhelper.motion.trajectories import Sinusoid, Trajectory
 
 GRID = np.linspace(0.0, 1.0, 61)
 
@@ -126,3 +130,79 @@ def test_bad_grid(ur5):
     sc, _ = ur5
     with pytest.raises(InvalidValue):
         plan_path(sc.team, sc.trajectory, [0.0, 0.5, 0.4])
+
+
+# ------------------------------------------------------------- timings of a retimed path
+def _finite_difference_checks(timing, times, h=1e-7):
+    for t in times:
+        s_p, sd_p, _ = timing.at(t + h)
+        s_m, sd_m, _ = timing.at(t - h)
+        s, sd, sdd = timing.at(t)
+        assert (s_p - s_m) / (2 * h) == pytest.approx(sd, abs=1e-5)
+        assert (sd_p - sd_m) / (2 * h) == pytest.approx(sdd, abs=1e-4 * (1 + abs(sdd)))
+
+
+def test_tabulated_timing():
+    """ṡ on a grid with constant s̈ between grid points: s(0) = 0, s(T) = 1, ṡ and s̈
+    the derivatives of s and ṡ (finite differences inside intervals), the grid's speeds
+    at the grid's times, at rest outside [0, T]."""
+    ss = np.linspace(0.0, 1.0, 6)
+    sd = np.array([0.0, 1.0, 1.5, 1.5, 0.8, 0.0])
+    timing = TabulatedTiming(ss, sd)
+    assert timing.at(0.0)[0] == 0.0 and timing.at(timing.duration)[0] == pytest.approx(1.0)
+    for i, t in enumerate(timing.ts):
+        assert timing.at(float(t))[:2] == pytest.approx((ss[i], sd[i]), abs=1e-12)
+    mids = 0.5 * (timing.ts[1:] + timing.ts[:-1])
+    _finite_difference_checks(timing, mids)
+    assert timing.at(-1.0) == (0.0, 0.0, 0.0) and timing.at(timing.duration + 1) == (1.0, 0.0, 0.0)
+    with pytest.raises(InvalidValue):
+        TabulatedTiming(ss, np.zeros(6))  # never moves
+
+
+def test_on_control_grid_switches_at_the_instants():
+    """Resampled on a 1 ms grid: every grid time is a whole control instant, the duration
+    a whole number of periods within one period of the original's, s ends at 1, and at
+    a control instant s̈ is the coming period's (not the last one's, to round-off)."""
+    timing = TabulatedTiming(np.linspace(0.0, 1.0, 11),
+                             np.array([0.0, 3, 5, 6, 6, 6, 6, 5, 3, 2, 0.0]))
+    dt = 1e-3
+    grid = on_control_grid(timing, dt)
+    k = np.round(grid.ts / dt)
+    np.testing.assert_allclose(grid.ts, k * dt, atol=1e-12)
+    assert timing.duration <= grid.duration < timing.duration + dt + 1e-12
+    assert grid.at(grid.duration)[0] == pytest.approx(1.0)
+    for i in (3, 17, 40):
+        t = i * dt * (1 + 1e-15)  # round-off either side of the instant
+        assert grid.at(t)[2] == pytest.approx(float(grid.us[i]))
+        assert grid.at(i * dt * (1 - 1e-15))[2] == pytest.approx(float(grid.us[i]))
+    # Its speed follows the original's (slowed by T / T' < 1 + dt / T).
+    for t in (0.05, 0.1, 0.15):
+        assert grid.at(t)[1] == pytest.approx(timing.at(t * timing.duration / grid.duration)[1]
+                                              * timing.duration / grid.duration, rel=1e-3)
+
+
+def test_sinusoid_paths():
+    """Where sin is monotone over the motion (the paper's), the path is the straight
+    segment with a constant tangent; otherwise the phase. Either way ``sample`` is the
+    closed form, and equals the path composed with the timing."""
+    center = pin.SE3(np.eye(3), np.array([1.0, 0.5, 0.0]))
+    straight = Sinusoid(center, [0.5, 0.5, 0.0], np.pi / 2, 1.0, 2.0)  # the paper's
+    turning = Sinusoid(center, [0.5, 0.5, 0.0], np.pi / 2, 1.0, 3.0)  # turns at t = 2 s
+    assert straight.straight and not turning.straight
+    np.testing.assert_allclose(straight.path(0.0)[1], straight.path(0.7)[1])
+    assert np.linalg.norm(straight.path(0.0)[1]) > 0.5
+    for traj in (straight, turning):
+        for t in np.linspace(-0.1, traj.duration + 0.1, 13):
+            pose, twist, acc = traj.sample(float(t))
+            w = 0.5 * np.pi
+            phase = w * (min(max(t, 0.0), traj.duration) - 1.0)
+            moving = 0.0 <= t <= traj.duration
+            np.testing.assert_allclose(pose.translation, center.translation
+                                       + np.array([0.5, 0.5, 0]) * np.sin(phase), atol=1e-12)
+            np.testing.assert_allclose(twist[:3], np.array([0.5, 0.5, 0]) * w * np.cos(phase)
+                                       * moving, atol=1e-12)
+            np.testing.assert_allclose(acc[:3], -np.array([0.5, 0.5, 0]) * w * w
+                                       * np.sin(phase) * moving, atol=1e-12)
+            composed = Trajectory.sample(traj, float(t))
+            np.testing.assert_allclose(composed[1], twist, atol=1e-12)
+            np.testing.assert_allclose(composed[2], acc, atol=1e-12)

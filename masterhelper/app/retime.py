@@ -59,7 +59,7 @@ from .scenario import Scenario
 #: Grid points along s.
 DEFAULT_GRID = 101
 #: Torque and velocity limits are honoured scaled by ``1 - margin``.
-DEFAULT_MARGIN = 0.05
+DEFAULT_MARGIN = 0.01
 #: Rounds of "prove, shrink where it fails, TOPP-RA again".
 MAX_ROUNDS = 25
 #: First shrink of a failing grid point's polygon (doubled each time it fails again).
@@ -177,8 +177,10 @@ class Retime:
         if self.static is not None:
             v = self.static
             where = f"{v.arm}, {v.joint}" if v.arm else "no split of the load"
-            return (f"{self.allocator}: the load is beyond the team's static capacity at "
-                    f"s = {v.s:.3f} ({where}: {v.kind} {v.amount:.3g} N m even at rest)")
+            derated = (f" with the torque limits derated by {100 * self.margin:g} % "
+                       "(--margin)" if self.margin else "")
+            return (f"{self.allocator}: the load is beyond the team's static capacity{derated} "
+                    f"at s = {v.s:.3f} ({where}: {v.kind} {v.amount:.3g} N m even at rest)")
         if self.sd is None:
             return f"{self.allocator}: no timing found ({'; '.join(self.notes)})"
         if not self.proven:
@@ -230,7 +232,6 @@ def retime(scenario: Scenario, allocator: str, *, grid: int = DEFAULT_GRID,
             out.notes.append(f"TOPP-RA found no profile that moves in round {out.rounds}")
             break
         out.sd, out.toppra_duration_s = sd, duration
-        out.limit_sd = limit_curve(constraint)
         traj = out.trajectory(scenario.trajectory)
         out.duration_s = traj.duration
         bad = failures(scenario, allocator, traj, mass=mass, order=order, margin=margin)
@@ -243,6 +244,8 @@ def retime(scenario: Scenario, allocator: str, *, grid: int = DEFAULT_GRID,
             tighten.update((k, k + 1))
         for i in tighten:  # once per round, however many instants failed around it
             shrink[i] = min(0.5, max(FIRST_SHRINK, 2.0 * shrink[i]))
+    if out.sd is not None:
+        out.limit_sd = limit_curve(constraint)  # the last round's polygons
     if out.proven:
         out.limiting = _limiting(scenario, allocator, out, mass, order, margin)
     out.wall_time_s = time.perf_counter() - start
@@ -268,7 +271,8 @@ def faster(result: Retime, trajectory: Trajectory, factor: float) -> Trajectory:
 def _limiting(scenario: Scenario, allocator: str, result: Retime, mass: float, order,
               margin: float) -> Limiting | None:
     fast = faster(result, scenario.trajectory, TIGHT_FACTOR)
-    bad = failures(scenario, allocator, fast, mass=mass, order=order, margin=margin)
+    bad = failures(scenario, allocator, fast, mass=mass, order=order, margin=margin,
+                   first=True)
     if not bad:
         return None
     t, v = bad[0]

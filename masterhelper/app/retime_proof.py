@@ -24,12 +24,15 @@ def instants(duration: float, dt: float) -> np.ndarray:
 
 
 def failures(scenario: Scenario, allocator: str, trajectory: Trajectory, *, mass: float,
-             order=None, margin: float = 0.0) -> list[tuple[float, Violation]]:
+             order=None, margin: float = 0.0, first: bool = False
+             ) -> list[tuple[float, Violation]]:
     """Every failing control instant of ``trajectory`` (planned at the scenario's control
     rate) for the allocator at ``mass``: torque (as ``capacity``, the allocator and
     the check with the torque limits scaled by ``1 - margin``) and joint velocity
     (``|v| > (1 - margin) vlim``). Returns ``(t, Violation)`` pairs in time order; a
-    velocity failure has ``kind`` "velocity" and ``amount`` the speed [rad/s]."""
+    velocity failure has ``kind`` "velocity" and ``amount`` the speed [rad/s]. With
+    ``first``, the torque check stops at its first failing instant (the velocity
+    check, vectorised, is always whole)."""
     times = instants(trajectory.duration, scenario.control_dt)
     ref = plan(scenario.team, trajectory, times)
     ev = Evaluator(scenario, ref, allocator, order, derate=margin)
@@ -42,6 +45,8 @@ def failures(scenario: Scenario, allocator: str, trajectory: Trajectory, *, mass
             bad = Violation(k, float(times[k]), None, None, "infeasible", float(exc.deficit))
         if bad is not None:
             out.append((float(times[k]), bad))
+            if first:
+                break
     for i, arm in enumerate(scenario.team.arms):
         if arm.velocity_limit is None:
             continue

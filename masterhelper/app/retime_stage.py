@@ -42,10 +42,11 @@ from ..control.state import TeamState
 from .capacity_eval import Violation
 from .path_feasibility import PathFeasibility
 
-#: Support directions (QP LPs) or rays (bisection) per stage.
-DIRECTIONS = 12
+#: Support directions (QP LPs) or rays (bisection) per stage, over the half plane x >= 0
+#: (plus the two ends along x = 0).
+DIRECTIONS = 8
 #: Bisection steps along each ray: the boundary to 2**-RAY_BISECT of its bracket.
-RAY_BISECT = 16
+RAY_BISECT = 14
 #: Box on (u, x) [1/s²] every polygon is clipped to (a 10 ms motion of the whole path
 #: needs |u|, x of about 1e4).
 U_BOX = 1e5

@@ -133,7 +133,11 @@ class TabulatedTiming(Timing):
             return 0.0, 0.0, 0.0
         if t > self.duration:
             return 1.0, 0.0, 0.0
-        i = int(min(np.searchsorted(self.ts, t, side="right") - 1, len(self.us) - 1))
+        # A time within round-off of a grid time is that grid time: s̈ is the next
+        # interval's there (a timing on the control grid switches at the instants).
+        eps = 1e-9 * max(1.0, self.duration)
+        i = int(min(max(np.searchsorted(self.ts, t + eps, side="right") - 1, 0),
+                    len(self.us) - 1))
         dt = t - self.ts[i]
         u = float(self.us[i])
         sd = float(self.sd[i]) + u * dt
