@@ -92,3 +92,16 @@ def test_velocity_limit_reported_then_removed(capsys):
     assert main(["check", "ur5_pair_box", *fast, "--set", "trajectory.timing=fastest"]) == 0
     out = capsys.readouterr().out
     assert "within every joint velocity and position limit" in out
+
+
+def test_capacity_names_the_velocity_limit_as_limiting(tmp_path, capsys):
+    """At a timing whose reference crosses a velocity limit, capacity says that is what
+    limits every allocator at any mass (issue #18: limits wherever a motion is chosen)."""
+    code = main(["capacity", "ur5_pair_box", "--set", "trajectory.duration=0.2",
+                 "--allocator", "pseudo-inverse", "--out", str(tmp_path / "cap")])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "limiting at this timing, for every allocator and mass: the joint velocity" in out
+    data = json.loads((tmp_path / "cap" / "capacity.json").read_text())
+    cause = data["allocators"]["pseudo-inverse"]["limiting_cause"]
+    assert cause["kind"] == "velocity" and cause["at_any_mass"] and cause["joint"]

@@ -77,12 +77,26 @@ class CapacityReport:
                                       self.reference_crossings)
         return out
 
+    def velocity_crossing(self) -> LimitCrossing | None:
+        """The planned reference's first joint velocity limit crossing, if any: the
+        limiting cause at the scenario's timing whatever the mass (only a slower
+        timing removes it, e.g. ``retime``'s)."""
+        crossed = [c for c in self.reference_crossings if c.kind == "velocity"]
+        return min(crossed, key=lambda c: c.first_t) if crossed else None
+
     def as_json(self) -> dict:
         verdicts = self.verdicts()
+        fast = self.velocity_crossing()
+        cause = None if fast is None else {**fast.as_json(), "kind": "velocity",
+                                           "at_any_mass": True}
         out = {"scenario": self.scenario, "tolerance": self.tolerance,
                "scenario_mass_kg": self.mass_kg,
                "allocators": {n: {**c.as_json(), "followed": verdicts[n].followed,
-                                  "followed_reasons": verdicts[n].reasons}
+                                  "followed_reasons": verdicts[n].reasons,
+                                  "limiting_cause": cause or (
+                                      None if c.limiting is None else {
+                                          "kind": "torque", "arm": c.limiting.arm,
+                                          "joint": c.limiting.joint, "t": c.limiting.t})}
                               for n, c in self.results.items()},
                "reference_limits": [c.as_json() for c in self.reference_crossings],
                "order": list(self.order)}
@@ -163,6 +177,11 @@ def format_table(report: CapacityReport) -> str:
                      f"{'yes' if verdicts[name].followed else 'NO'}")
     for crossing in report.reference_crossings:
         lines.append(f"  the planned reference crosses a limit: {crossing.describe()}")
+    fast = report.velocity_crossing()
+    if fast is not None:
+        lines.append(f"  limiting at this timing, for every allocator and mass: the joint "
+                     f"velocity limit of {fast.arm}, {fast.joint} from t = {fast.first_t:.3f} "
+                     "s (`masterhelper retime` gives a timing within it)")
     s = report.search
     if s is not None:
         def kg(x):

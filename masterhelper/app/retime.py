@@ -21,7 +21,8 @@ nothing unmet, every joint within its velocity limit. The method:
    and the allocator is evaluated on every instant as ``capacity`` does, at
    the scenario's mass, with every joint velocity checked. Where an instant
    fails, the polygons (and velocity bound) of the two grid points around it
-   are shrunk toward the static state and TOPP-RA is run again, up to
+   (and, in round r, those within r :data:`TIGHTEN_WIDTH` in s) are shrunk toward the static
+   state and TOPP-RA is run again, up to
    :data:`MAX_ROUNDS` rounds. Only a profile with no failing instant is returned
    as proven.
 
@@ -63,7 +64,12 @@ DEFAULT_MARGIN = 0.01
 #: Rounds of "prove, shrink where it fails, TOPP-RA again".
 MAX_ROUNDS = 25
 #: First shrink of a failing grid point's polygon (doubled each time it fails again).
-FIRST_SHRINK = 2e-3
+FIRST_SHRINK = 1e-2
+#: In round r a failing instant at s tightens every grid point within r times this
+#: distance in s, besides its interval's two (a redundant arm's null-space motion,
+#: planned at ṡ = 1 in the table, moves with the timing: its failures spread, and a
+#: tightening that widens converges in fewer rounds).
+TIGHTEN_WIDTH = 0.004
 #: ``limiting`` is what fails first with the profile this much faster uniformly.
 TIGHT_FACTOR = 1.03
 
@@ -239,9 +245,12 @@ def retime(scenario: Scenario, allocator: str, *, grid: int = DEFAULT_GRID,
             out.proven = True
             break
         tighten = set()
-        for t, _ in bad:
-            k, _tau = table.interval(traj.timing.at(t)[0])
-            tighten.update((k, k + 1))
+        width = TIGHTEN_WIDTH * out.rounds  # wider each round
+        for t, _ in bad:  # the grid points of s's interval and those within ``width``
+            s_bad = traj.timing.at(t)[0]
+            k, _tau = table.interval(s_bad)
+            near = np.flatnonzero(np.abs(ss - s_bad) <= width)
+            tighten.update((k, k + 1, *near.tolist()))
         for i in tighten:  # once per round, however many instants failed around it
             shrink[i] = min(0.5, max(FIRST_SHRINK, 2.0 * shrink[i]))
     if out.sd is not None:
