@@ -66,16 +66,16 @@ MAX_ROUNDS = 25
 #: First shrink of a failing grid point's polygon (doubled each time it fails again).
 FIRST_SHRINK = 1e-2
 #: In round r a failing instant at s tightens every grid point within r times this
-#: distance in s, besides its interval's two (a redundant arm's null-space motion,
-#: planned at ṡ = 1 in the table, moves with the timing: its failures spread, and a
-#: tightening that widens converges in fewer rounds).
+#: distance in s, besides its interval's two (where the cascade's set is not convex
+#: the failures spread along the path, and a tightening that widens converges in
+#: fewer rounds).
 TIGHTEN_WIDTH = 0.004
 #: ``limiting`` is what fails first with the profile this much faster uniformly.
 TIGHT_FACTOR = 1.03
 
 
 class RetimeError(MasterHelperError):
-    """A path retime cannot time (its tangent vanishes, or TOP-RA finds no profile)."""
+    """A path retime cannot time (its tangent vanishes, or TOPP-RA finds no profile)."""
 
 
 @dataclass(frozen=True)

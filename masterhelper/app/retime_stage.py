@@ -1,6 +1,6 @@
 """One allocator's feasible path states at one s, as a polygon ``F [u, x] <= g``.
 
-TOP-RA (Pham & Pham 2018) takes, at each grid point, a polygon in
+TOPP-RA (Pham & Pham 2018) takes, at each grid point, a polygon in
 ``(u, x) = (s̈, ṡ²)``. How it is obtained depends on the allocator
 (:class:`~masterhelper.app.path_feasibility.PathFeasibility` decides
 feasibility the way ``capacity`` does):
