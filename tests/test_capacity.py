@@ -141,7 +141,7 @@ def test_cli_json_format(tmp_path, capsys):
     assert list(data["allocators"]) == ["master-helper", "master-only"]
     for entry in data["allocators"].values():
         assert set(entry) == {"max_payload_kg", "limiting", "reason", "followed",
-                              "followed_reasons"}
+                              "followed_reasons", "limiting_cause"}
         assert isinstance(entry["reason"], str) and entry["reason"]
     mh, mo = data["allocators"]["master-helper"], data["allocators"]["master-only"]
     assert mh["max_payload_kg"] is None and mh["limiting"] is None  # helper unlimited
