@@ -6,6 +6,11 @@ coordinates), any applied torque exceeds its limit by more than
 :data:`LIMIT_TOL`, or the allocator raises :class:`InfeasibleAllocation`.
 Every step is history-free (:meth:`Allocator.reset` before it: the QP
 cold-starts), so the answer does not depend on the order instants are visited.
+
+A step's kinematics (:class:`~masterhelper.control.state.TeamState`) does not depend
+on the mass: it is made once per instant and shared by every mass. The compiled
+cascade is stepped on the reference's flat rows (no per-arm lists), and a step's
+torques are read as :attr:`Step.torques` (no per-arm objects).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.allocator import make_controller
+from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InfeasibleAllocation, MasterHelperError
 from ..model.payload import Payload
@@ -131,6 +137,11 @@ class Evaluator:
         self.times = np.asarray(ref.times)
         self.evaluations = 0
         self.joints = [joint_names(a) for a in self.arms]
+        # Per instant, in this order: the reference's state side by side (the compiled
+        # cascade's input) and the kinematics (any other allocator's), made on first use.
+        self._flat = [np.ascontiguousarray(np.concatenate([x[p] for p in self.perm], axis=1))
+                      for x in (ref.q, ref.v, ref.a)]
+        self._states: dict[int, TeamState] = {}
 
     def team(self, mass: float) -> Team:
         """The team carrying the payload scaled to ``mass`` [kg] (inertia scaled with it)."""
@@ -144,14 +155,24 @@ class Evaluator:
 
     def step(self, ctrl, k: int):
         """``allocate`` on reference instant k (state on the reference: feedback zero)."""
+        self.evaluations += 1
+        ctrl.reset()
+        if isinstance(ctrl, CompiledCascade):
+            Q, V, A = self._flat
+            return ctrl.compute(Q[k], V[k], Q[k], V[k], A[k])
         ref = self.ref
-        return self.step_at(ctrl, [ref.q[p][k] for p in self.perm],
-                            [ref.v[p][k] for p in self.perm], [ref.a[p][k] for p in self.perm])
+        q = [ref.q[p][k] for p in self.perm]
+        v = [ref.v[p][k] for p in self.perm]
+        a = [ref.a[p][k] for p in self.perm]
+        state = self._states.get(k)
+        if state is None:  # the arms' kinematics: the same at every mass
+            state = self._states[k] = TeamState(ctrl.team, q, v)
+        return ctrl.allocate(state, ReferenceSample(q, v, a))
 
     def step_at(self, ctrl, q: Sequence[np.ndarray], v: Sequence[np.ndarray],
                 a: Sequence[np.ndarray]):
-        """``allocate`` (after :meth:`Allocator.reset`) with the measured state on the
-        reference ``(q, v, a)`` (feedback zero).
+        """``allocate`` (after :meth:`Allocator.reset`) with the measured state on an
+        arbitrary reference ``(q, v, a)`` (feedback zero), not one of ``ref``'s instants.
 
         Args:
             ctrl: The allocator (:meth:`controller`).
@@ -255,7 +276,7 @@ class Evaluator:
             for i, arm in enumerate(self.arms):
                 if arm.torque_limit is not None:
                     lim = arm.torque_limit
-                    out[i, k] = float(np.min((lim - np.abs(arm.limit_map @ step.arms[i].tau))
+                    out[i, k] = float(np.min((lim - np.abs(arm.limit_map @ step.torques[i]))
                                              / lim))
         return first, out
 
@@ -269,7 +290,7 @@ class Evaluator:
         for i, arm in enumerate(self.arms):
             if arm.torque_limit is None:
                 continue
-            margin = (arm.torque_limit - np.abs(arm.limit_map @ step.arms[i].tau)) \
+            margin = (arm.torque_limit - np.abs(arm.limit_map @ step.torques[i])) \
                 / arm.torque_limit
             j = int(np.argmin(margin))
             if margin[j] < best:
