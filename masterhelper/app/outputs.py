@@ -231,7 +231,8 @@ def save_log(path: str | os.PathLike, log: Log, team: Team, *, scenario_path: st
     ``tensions`` (N, n_members) (virtual-linkage member tensions [N]),
     ``squeeze`` (N, n_members) (the tension the commanded squeeze realized [N]),
     ``unmet``, ``object_poses`` (N, 4, 4), the sensors' readings and truths and
-    the object feedback's arrays where a run has them (:attr:`Log.sensors`), plus
+    the object feedback's arrays where a run has them (:attr:`Log.sensors`), the
+    time scaling's ``time_scaling/s``, ``/ds``, ``/dds`` where it ran (:attr:`Log.timing`), plus
     ``meta`` (JSON text: scenario path,
     allocator, arm names, member names ``members`` in the tension columns' order,
     completeness).
@@ -254,6 +255,7 @@ def save_log(path: str | os.PathLike, log: Log, team: Team, *, scenario_path: st
         value = getattr(log, key)
         arrays[key] = value if value is not None else np.zeros((n, 0))
     arrays.update(log.sensors)
+    arrays.update(log.timing)
     meta = {"scenario_path": str(scenario_path), "allocator": allocator,
             "arms": [a.name for a in team.arms], "members": list(log.members),
             "complete": bool(log.complete),

@@ -45,10 +45,12 @@ from .outputs import (
     write_bytes,
     write_json,
 )
+from .prerun import Forecast, UnmetForecast, forecast
 from .provenance import provenance
 from .replay import RunView, write_run_replay
 from .replay_story import run_arrays
 from .scenario import Scenario
+from .time_scaling import scaled_reference_for, time_scaling_figure, time_scaling_summary
 from .verdict import Verdict, add_verdict
 
 __all__ = ["VERIFY_TOLERANCE", "RunResult", "chain_for", "controller_for", "model_summary",
@@ -153,7 +155,7 @@ class RunResult:
 def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | None = None,
         *, progress: Callable[[int, int], None] | None = None, plots: bool | None = None,
         replay: bool | None = None, overwrite: bool = True, command: str | None = None,
-        warn: Callable[[str], None] | None = None) -> RunResult:
+        warn: Callable[[str], None] | None = None, strict: bool = False) -> RunResult:
     """Simulate the scenario and write its outputs into ``out_dir``.
 
     The folder appears whole when the run ends: summary.json, log.npz, the
@@ -167,6 +169,14 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     holds the verdict (``followed``, :mod:`masterhelper.app.verdict`) and the
     provenance (:mod:`masterhelper.app.provenance`).
 
+    Then the allocator is evaluated on the planned reference at the scenario's mass
+    (:mod:`masterhelper.app.prerun`): where torque would be unmet, one warning line
+    (``strict``: :class:`UnmetForecast`, before anything is simulated or written).
+    With ``control.time_scaling = "online"`` neither check warns (the scaler keeps
+    the reference within the team's torques and velocity limits; the nominal
+    reference's crossings are still listed in the summary) and the reference comes
+    from the scaler during the run (:mod:`masterhelper.app.time_scaling`).
+
     Args:
         scenario: The scenario.
         out_dir: Output folder; the scenario's ``output.dir`` or runs/<name> if None.
@@ -176,6 +186,7 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
         overwrite: Replace a folder that holds results (else :class:`OutputError`).
         command: The command line to record; this process's if None.
         warn: Called with each line of warning before the simulation starts.
+        strict: Raise :class:`UnmetForecast` where torque would be unmet on the plan.
     """
     allocator = allocator or scenario.allocator
     if out_dir is None:
@@ -187,11 +198,18 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
     scenario, order_search = resolve_order(scenario)
     ref = reference_for(scenario)
     planned = reference_crossings(scenario, ref)
+    scaled = scenario.time_scaling.active
+    ahead: Forecast | None = None if scaled else forecast(scenario, ref, allocator)
+    if ahead is not None and ahead.unmet and strict:
+        raise UnmetForecast(ahead)
     if warn is not None:
         for name, choice in ref.starts.items():
             warn(choice.describe(name))
-        for c in planned:
+        for c in planned if not scaled else ():
             warn(f"the planned reference crosses a joint limit: {c.describe()}")
+        if ahead is not None and ahead.unmet:
+            warn(ahead.line())
+    source = scaled_reference_for(scenario, allocator) if scaled else None
     sim = simulator_for(scenario, allocator)
     watch = _LimitWatch(scenario, ref, sim) if scenario.on_violation == "stop" else None
     start = time.perf_counter()
@@ -201,7 +219,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                                   scenario.object_feedback.active):
             settled = settle(sim, ref, scenario.settle, should_stop=lambda: stop.flag)
         go_on = settled is None or settled.log.complete
-        log = sim.run(ref, progress=progress, reset=settled is None,
+        log = sim.run(ref if source is None else source, progress=progress,
+                      reset=settled is None,
                       should_stop=(lambda: stop.flag or (watch is not None and watch()))
                       if go_on else (lambda: True))
         if not go_on:
@@ -225,6 +244,10 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                           on_violation=scenario.on_violation, reference_crossings=planned,
                           stop_crossing=None if watch is None else watch.crossing)
     summary["payload_mass_kg"] = float(scenario.team.payload.mass)
+    summary["prerun"] = (ahead.as_json() if ahead is not None else
+                         {"checked": False, "why": "control.time_scaling = \"online\""})
+    if source is not None:
+        summary["time_scaling"] = time_scaling_summary(scenario, source, log)
     if ref.starts:  # arms without ik_seed: the posture the planner chose
         summary["ik_starts"] = {name: {"q": [float(x) for x in c.q], "start": c.label,
                                        "tried": c.tried, "converged": c.converged}
@@ -250,6 +273,9 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
                                                                sim.plant.team, title)
             for name, data in figures.items():
                 files.append(write_bytes(tmp / name, data))
+            if source is not None:
+                files.append(write_bytes(tmp / "time_scaling.png",
+                                         time_scaling_figure(scenario, source, log, title)))
         if (scenario.replay if replay is None else replay) and len(log.t) > 1:
             view = RunView(scenario.team, run_arrays(scenario.team, log), scenario.name,
                            allocator, scenario.plant.engine, control_dt=scenario.control_dt)

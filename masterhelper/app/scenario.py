@@ -29,6 +29,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from ..control.object_feedback import ObjectFeedbackParams
 from ..control.robust import DEFAULT_VARIANT
+from ..control.time_scaling import TimeScalingParams
 from ..errors import ScenarioError, close_matches
 from ..model.team import Team
 from ..motion.trajectories import Trajectory
@@ -67,6 +68,7 @@ class Scenario:
         squeeze_N: ``control.squeeze_N`` as one tension per linkage member [N], or None.
         sensors: ``[sensors]``: per sensor present, its values (defaults filled).
         object_feedback: ``control.object_feedback`` (mode ``"none"``: off).
+        time_scaling: ``control.time_scaling`` (mode ``"none"``: off).
         settle: The settle's ``[simulation]`` keys (:mod:`masterhelper.sim.settle`).
         on_violation: ``limits.on_violation``: "report" or "stop".
         tolerance_m: ``tracking.tolerance_m``, the object error a followed run stays within [m].
@@ -99,6 +101,7 @@ class Scenario:
     squeeze_N: list[float] | None = None
     sensors: dict = field(default_factory=dict)
     object_feedback: ObjectFeedbackParams = field(default_factory=ObjectFeedbackParams)
+    time_scaling: TimeScalingParams = field(default_factory=TimeScalingParams)
     settle: SettleParams = field(default_factory=SettleParams)
     on_violation: str = "report"
     tolerance_m: float = 0.01

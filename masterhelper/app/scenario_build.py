@@ -16,6 +16,8 @@ import pinocchio as pin
 
 from ..control.allocator import allocator_class, allocator_names, check_options
 from ..control.robust import ROBUST_VARIANTS
+from ..control.time_scaling import KEYS as TIME_SCALING_KEYS
+from ..control.time_scaling import TimeScalingParams, check_params
 from ..errors import InvalidValue, MasterHelperError, MissingDependency, ShapeError, close_matches
 from ..model.linkage import VirtualLinkage, check_squeeze
 from ..model.payload import SHAPE_TYPES, Payload, check_shape
@@ -108,6 +110,7 @@ class Builder(ArmBuilder, SensingBuilder):
             self.fail("simulation.baumgarte", f"expected [Kp, Kd] >= 0, got {baumgarte!r}")
         sensors = self.sensors(top["sensors"], SCHEMA, control_dt)
         object_feedback = self.object_feedback(control["object_feedback"], sensors)
+        time_scaling = self.time_scaling(control["time_scaling"])
         settle = self.settle(sim)
         name = top["name"] if top["name"] is not None else self.path.stem
         if not name.strip() or name in (".", "..") or "/" in name or os.sep in name:
@@ -123,8 +126,28 @@ class Builder(ArmBuilder, SensingBuilder):
             replay=out["replay"], options=options, plant=plant, robust=robust,
             robust_options=robust_options, order_auto=order_auto, squeeze_N=squeeze,
             sensors=sensors, object_feedback=object_feedback, settle=settle,
+            time_scaling=time_scaling,
             on_violation=limits["on_violation"], tolerance_m=tracking["tolerance_m"],
             unmet_tolerance_Nm=tracking["unmet_tolerance_Nm"], raw=self.raw)
+
+    def time_scaling(self, value) -> TimeScalingParams:
+        """``control.time_scaling``: a mode, or a table of mode and the scaler's settings."""
+        where = "control.time_scaling"
+        if isinstance(value, dict):
+            spec = self.section(value, TIME_SCALING_KEYS, where)
+            mode_key = f"{where}.mode"
+        else:
+            spec = {k: key.default for k, key in TIME_SCALING_KEYS.items()}
+            spec["mode"], mode_key = value, where
+        if not isinstance(spec["mode"], str):
+            self.fail(mode_key, f"expected \"none\", \"online\" or a table, got {spec['mode']!r}")
+        try:
+            return check_params(spec)
+        except InvalidValue as exc:
+            key = mode_key if exc.field == where else exc.field
+            hint = close_matches(str(exc.value), ("none", "online")) if key == mode_key else []
+            sug = f"; did you mean {hint[0]!r}?" if hint else ""
+            self.fail(key, f"{exc.reason}, got {exc.value!r}{sug}")
 
     def squeeze(self, value, team: Team) -> list[float] | None:
         """``control.squeeze_N``, one tension per member of the team's virtual linkage."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 from ..control import REGISTRY as ALLOCATORS
 from ..control.object_feedback import KEYS as OBJECT_FEEDBACK_KEYS
 from ..control.robust import DEFAULT_VARIANT, ROBUST_VARIANTS
+from ..control.time_scaling import KEYS as TIME_SCALING_KEYS
 from ..keys import Key
 from ..motion.trajectories import TRAJECTORIES
 from ..sim import PLANTS, SENSORS
@@ -131,6 +132,11 @@ CORE: dict[str, dict[str, Key]] = {
                                "pose corrects the arms' references; needs "
                                "[sensors.object_pose]) or a [control.object_feedback] table "
                                "(mode and gains)"),
+        "time_scaling": Key("any", "none", "\"none\" (the scenario's timing as planned) or "
+                            "\"online\" (the path parameter slows down where the team "
+                            "cannot keep up, and stops where it cannot hold; README, "
+                            "\"Online time scaling\"), or a [control.time_scaling] table "
+                            "(mode and the scaler's settings)"),
     },
     "simulation": {
         "dt": Key("float", DEFAULT_SIM_DT, "simulation step [s] of MuJoCo and of the pinocchio "
@@ -230,6 +236,7 @@ def schema() -> dict[str, dict[str, Key]]:
                 sections[f"trajectory:{name}"] = cls.schema()
         if section == "control":
             sections["control.object_feedback"] = dict(OBJECT_FEEDBACK_KEYS)
+            sections["control.time_scaling"] = dict(TIME_SCALING_KEYS)
             for name, cls in ROBUST_VARIANTS.items():
                 if cls.KEYS:
                     sections[f"control.{name}"] = dict(cls.KEYS)

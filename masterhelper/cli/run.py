@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..app.prerun import UnmetForecast
 from ..app.runner import run as run_scenario
 from .common import (
     EXIT_FAILED,
@@ -20,7 +21,9 @@ from .summary import format_summary
 
 HELP = ("simulate a scenario; print the verdict and a summary; write summary.json, log.npz, "
         "plots and replay.html. The planned reference is checked against the joint velocity "
-        "and position limits first (a warning line per crossing; the run proceeds). A plant "
+        "and position limits first (a warning line per crossing; the run proceeds), and the "
+        "allocator on it at the scenario's mass (one warning line where torque would be "
+        "unmet; both skipped with control.time_scaling = \"online\"). A plant "
         "that crosses a limit ends the run if limits.on_violation = \"stop\", else the run "
         "goes on and its verdict says not followed. Exit 0 when complete (followed or not), "
         "1 when stopped early or (--strict) not followed")
@@ -34,7 +37,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="replace the output folder's results (else a folder holding results "
                    "is refused)")
     p.add_argument("--strict", action="store_true",
-                   help="exit 1 when the run is not followed (summary.json followed: false)")
+                   help="exit 1 when the run is not followed (summary.json followed: false), "
+                   "and before simulating (nothing written) when the allocator would leave "
+                   "torque unmet on the planned reference")
     p.add_argument("--allocator", metavar="NAME", help=allocator_help())
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-replay", action="store_true", help="skip replay.html")
@@ -49,13 +54,18 @@ def run(args: argparse.Namespace) -> int:
     def warn(line: str) -> None:
         print(f"masterhelper: warning: {line}", file=sys.stderr)
 
-    with on_trajectory(sc):
-        result = run_scenario(sc, args.out, args.allocator,
-                              progress=None if args.quiet else run_progress(sc.name),
-                              plots=False if args.no_plots else None,
-                              replay=False if args.no_replay else None,
-                              overwrite=args.overwrite,
-                              command=getattr(args, "command_line", None), warn=warn)
+    try:
+        with on_trajectory(sc):
+            result = run_scenario(sc, args.out, args.allocator,
+                                  progress=None if args.quiet else run_progress(sc.name),
+                                  plots=False if args.no_plots else None,
+                                  replay=False if args.no_replay else None,
+                                  overwrite=args.overwrite,
+                                  command=getattr(args, "command_line", None), warn=warn,
+                                  strict=args.strict)
+    except UnmetForecast as exc:  # --strict: a check failed, before anything ran
+        print(f"masterhelper: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     print(format_summary(result.summary))
     print(f"results in {result.out_dir}/: " + ", ".join(f.name for f in result.files))
     if not result.log.complete:

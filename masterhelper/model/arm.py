@@ -298,6 +298,15 @@ class Arm:
         other.data = other.model.createData()
         return other
 
+    def with_torque_limit_scale(self, scale: float) -> Arm:
+        """A copy whose torque limits are ``scale`` times this arm's (same model, data
+        and everything else; an arm without limits stays without): e.g. the limits an
+        allocator plans with when part of them is kept free for feedback."""
+        other = copy.copy(self)
+        if self.torque_limit is not None:
+            other.torque_limit = float(scale) * np.asarray(self.torque_limit, dtype=float)
+        return other
+
     # ---------------------------------------------------------------- limits
     def limited_torque(self, tau: np.ndarray) -> np.ndarray:
         """Joint torques in the coordinates the limits are stated in, shape (nv,)."""

@@ -98,6 +98,10 @@ class Log:
     #: Per arm, the joint torques no arm supplied (:attr:`Step.unmet`), shape (N, nv_i)
     #: [N m] (joint coordinates); ``unmet`` is their norm per step.
     unmet_by_arm: list = field(default_factory=list)
+    #: What the run's reference source logged, by name, one row per step
+    #: (:meth:`~masterhelper.sim.reference_source.ReferenceSource.arrays`: online time
+    #: scaling's ``time_scaling/s``, ``/ds``, ``/dds``); empty for a planned reference.
+    timing: dict = field(default_factory=dict)
 
 
 class Recorder:

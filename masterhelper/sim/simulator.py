@@ -23,11 +23,12 @@ import pinocchio as pin
 
 from ..control.allocator import Allocator
 from ..control.compiled import CompiledCascade
-from ..control.state import ReferenceSample, TeamState
+from ..control.state import TeamState
 from ..errors import InvalidValue, MasterHelperError
 from ..motion.planning import Reference
 from .log import Log, Recorder
 from .plant import Plant
+from .reference_source import ArraySource, ReferenceSource
 from .sensor import Sensor
 from .sensors import SensorSuite
 
@@ -69,7 +70,8 @@ class Simulator:
         if sensors is not None:
             sensors.check_plant(plant)
 
-    def run(self, ref: Reference, progress: Callable[[int, int], None] | None = None,
+    def run(self, ref: Reference | ReferenceSource,
+            progress: Callable[[int, int], None] | None = None,
             should_stop: Callable[[], bool] | None = None, reset: bool = True) -> Log:
         """Simulate from the reference's first sample to its last.
 
@@ -81,7 +83,10 @@ class Simulator:
         give N - 1 rows.
 
         Args:
-            ref: Reference sampled at the control period.
+            ref: Reference sampled at the control period, or a source that gives each
+                step's sample during the run (:mod:`masterhelper.sim.reference_source`:
+                the loop asks it per step; a planned reference is read as an
+                :class:`ArraySource`, which gives today's arrays as they are).
             progress: Called as ``progress(k, N)`` now and then.
             should_stop: Polled each step; True ends the run early (log marked incomplete).
             reset: Put the plant on the reference's first sample first (False: go on
@@ -92,43 +97,41 @@ class Simulator:
 
         A non-finite torque or state, or a tool-grasp gap above ``max_residual``,
         ends the run early with ``log.stop_reason`` saying when and what; rows
-        already computed are kept (rows with non-finite values are not).
+        already computed are kept (rows with non-finite values are not). A source
+        may end the run itself (:meth:`ReferenceSource.done`, with its stop_reason).
         """
         plant, ctrl = self.plant, self.controller
         team = ctrl.team
-        N = len(ref.times)
-        m = team.m
+        src = ref if isinstance(ref, ReferenceSource) else ArraySource(ref)
+        src.begin()
         if reset:
-            plant.reset([ref.q[i][0] for i in range(m)], [ref.v[i][0] for i in range(m)],
-                        ref.object_poses[0], ref.object_twists[0])
+            first = src.sample(0)
+            plant.reset(list(first.q), list(first.v), src.object_pose(0), src.object_twist(0))
         outer = [x for x in (self.sensors, self.object_feedback) if x is not None]
         for x in outer:
             x.begin()
-        steps = N - 1
+        steps = src.steps
         rec = Recorder(team, steps)
         compiled = isinstance(ctrl, CompiledCascade)
         routed: dict[str, int] = {}
-        if compiled:  # the reference's samples side by side, one row per instant
-            Q_d, V_d, A_d = (np.ascontiguousarray(np.concatenate([x[i] for i in range(m)], axis=1))
-                             for x in (ref.q, ref.v, ref.a))
         vs_ = rec.v_slices
         stop_reason = ""
         controller_time = 0.0
         qs, vs = plant.measure()
         perf_counter, isfinite, cat = _time.perf_counter, np.isfinite, np.concatenate
         for k in range(steps):
-            t = float(ref.times[k])
+            t = src.time(k)
             read_q, read_v = (qs, vs) if self.sensor is None else self.sensor.read(qs, vs)
             if outer or not compiled:
-                sample = ReferenceSample.of(ref, k)
+                sample = src.sample(k)
                 state = TeamState(team, read_q, read_v)
             if outer:  # the sensors' readings, and the outer loop on them
                 readings = self.sensors.read(plant) if self.sensors is not None else {}
                 if self.object_feedback is not None:
-                    sample = self.object_feedback.correct(state, sample, ref.object_poses[k],
+                    sample = self.object_feedback.correct(state, sample, src.object_pose(k),
                                                           readings["object_pose"])
             if compiled:
-                q_d, v_d, a_d = ((Q_d[k], V_d[k], A_d[k]) if not outer else
+                q_d, v_d, a_d = (src.flat(k) if not outer else
                                  (cat(sample.q), cat(sample.v), cat(sample.a)))
             tic = perf_counter()
             try:
@@ -155,7 +158,7 @@ class Simulator:
                 stop_reason = f"t = {t + self.control_dt:.4g} s: the state became NaN or infinite"
                 break
             pose = plant.object_pose()
-            err = pin.log6(ref.object_poses[k + 1].actInv(pose)).vector
+            err = pin.log6(src.object_pose(k + 1).actInv(pose)).vector
             if compiled:
                 rec.add_flat(k, t, cat(qs), cat(vs), q_d, out, err, adv.residual_position,
                              adv.residual_orientation, adv.wrenches, pose, cat(adv.applied))
@@ -171,6 +174,9 @@ class Simulator:
             if should_stop is not None and should_stop():
                 stop_reason = f"interrupted at t = {t:.4g} s"
                 break
+            if src.done(k):
+                stop_reason = src.stop_reason
+                break
             if progress is not None and (k % 100 == 0 or k == steps - 1):
                 progress(k + 1, steps)
         log = rec.finish(rec.filled, complete=not stop_reason, stop_reason=stop_reason)
@@ -181,4 +187,5 @@ class Simulator:
                         "routed_reasons": dict(sorted(routed.items()))}
         for x in outer:
             log.sensors.update(x.arrays(len(log.t)))
+        log.timing = src.arrays(len(log.t))
         return log
