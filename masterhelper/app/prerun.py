@@ -16,9 +16,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
+from ..control.compiled import CompiledCascade
 from ..errors import InfeasibleAllocation, MasterHelperError
 from ..motion.planning import Reference
-from .capacity_eval import Evaluator, Violation
+from .capacity_eval import LIMIT_TOL, UNMET_TOL, Evaluator, Violation
 from .scenario import Scenario
 
 
@@ -81,17 +84,22 @@ class UnmetForecast(MasterHelperError):
 
 
 def forecast(scenario: Scenario, ref: Reference, allocator: str) -> Forecast:
-    """Evaluate ``allocator`` on every instant of ``ref`` at the scenario's mass."""
+    """Evaluate ``allocator`` on every instant of ``ref`` at the scenario's mass.
+
+    The compiled cascade's steps are taken on flat arrays and judged all at once
+    (:func:`compiled_violations`, the criteria of :meth:`Evaluator.violation`); any
+    other allocator's through :meth:`Evaluator.step` and :meth:`Evaluator.violation`.
+    """
     tic = time.perf_counter()
     ev = Evaluator(scenario, ref, allocator)
     ctrl = ev.controller(float(scenario.team.payload.mass))
+    if isinstance(ctrl, CompiledCascade):
+        found = compiled_violations(ev, ctrl)
+    else:
+        found = [_violation(ev, ctrl, k) for k in range(len(ev.times))]
     first = worst = None
     failing, last_t = 0, 0.0
-    for k in range(len(ev.times)):
-        try:
-            bad = ev.violation(ev.step(ctrl, k), k)
-        except InfeasibleAllocation as exc:
-            bad = Violation(k, float(ev.times[k]), None, None, "infeasible", float(exc.deficit))
+    for bad in found:
         if bad is None:
             continue
         failing += 1
@@ -101,3 +109,45 @@ def forecast(scenario: Scenario, ref: Reference, allocator: str) -> Forecast:
             worst = bad
     return Forecast(scenario.name, allocator, len(ev.times), time.perf_counter() - tic,
                     first, worst, failing, last_t)
+
+
+def _violation(ev: Evaluator, ctrl, k: int) -> Violation | None:
+    try:
+        return ev.violation(ev.step(ctrl, k), k)
+    except InfeasibleAllocation as exc:
+        return Violation(k, float(ev.times[k]), None, None, "infeasible", float(exc.deficit))
+
+
+def compiled_violations(ev: Evaluator, ctrl: CompiledCascade) -> list[Violation | None]:
+    """:meth:`Evaluator.violation` of every instant, for the compiled cascade: each step
+    history-free (``reset`` first) on the flat reference arrays, the unmet torques and
+    the applied ones judged together afterwards (in the limits' coordinates, with
+    :data:`UNMET_TOL` and :data:`LIMIT_TOL`)."""
+    ref, perm = ev.ref, ev.perm
+    n = len(ev.times)
+    Q, V, A = (np.ascontiguousarray(np.concatenate([x[p] for p in perm], axis=1))
+               for x in (ref.q, ref.v, ref.a))
+    tau, unmet = np.empty((n, V.shape[1])), np.empty((n, V.shape[1]))
+    for k in range(n):
+        ctrl.reset()
+        out = ctrl.compute_flat(Q[k], V[k], Q[k], V[k], A[k])
+        tau[k], unmet[k] = out.tau, out.untransmitted
+    ev.evaluations += n
+    worst_amount = np.zeros(n)
+    found: list[Violation | None] = [None] * n
+    for i, (arm, cols) in enumerate(zip(ev.arms, ctrl.v_slices)):
+        L = arm.limit_map
+        # (amount, tolerance, kind): unmet torque, and the applied torque over the limit
+        checks = [(np.abs(unmet[:, cols] @ L.T), UNMET_TOL, "unmet")]
+        if arm.torque_limit is not None:
+            checks.append((np.abs(tau[:, cols] @ L.T) - arm.torque_limit, LIMIT_TOL,
+                           "over limit"))
+        for value, tol, kind in checks:
+            j = np.argmax(value, axis=1)
+            amount = value[np.arange(n), j]
+            for k in np.nonzero(amount > tol)[0]:
+                if found[k] is None or amount[k] > worst_amount[k]:
+                    found[k] = Violation(int(k), float(ev.times[k]), arm.name,
+                                         ev.joints[i][j[k]], kind, float(amount[k]))
+                    worst_amount[k] = amount[k]
+    return found

@@ -17,10 +17,11 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ..control.time_scaling import OnlineScaler
+from ..control.time_scaling import OnlineScaler, StaticLimit
 from ..figures import column, finish_time_axis, heading, note, png_bytes, titled
 from ..model.team import Team
 from ..motion.path_table import plan_path
+from ..motion.timing import Timing
 from ..sim.log import Log
 from ..sim.scaled_reference import ScaledReference
 from .path_feasibility import PathFeasibility
@@ -129,25 +130,26 @@ def time_scaling_summary(scenario: Scenario, source: ScaledReference, log: Log) 
     }
 
 
-def time_scaling_figure(scenario: Scenario, source: ScaledReference, log: Log,
-                        title: str = "") -> bytes:
-    """``time_scaling.png``: s(t) and ṡ(t) against the nominal timing's, and s̈(t)."""
+def time_scaling_figure(timing: Timing, log: Log, static: StaticLimit | None = None,
+                        s_end: float = 1.0, title: str = "") -> bytes:
+    """``time_scaling.png``: s(t), ṡ(t) and s̈(t) of the run (its log's
+    ``time_scaling/*`` arrays) against the nominal timing's, and the stop point
+    ``s_end`` where holding still beyond it fails (``static``)."""
     n = len(log.t)
     t = log.t
-    timing = scenario.trajectory.timing
     nominal = np.array([timing.at(float(x)) for x in t]).reshape(n, 3)
     fig, axes = column(3)
-    series = ((source.s[:n], 0, "s [1]"), (source.ds[:n], 1, "ṡ [1/s]"),
-              (source.dds[:n], 2, "s̈ [1/s²]"))
+    series = ((log.timing["time_scaling/s"], 0, "s [1]"),
+              (log.timing["time_scaling/ds"], 1, "ṡ [1/s]"),
+              (log.timing["time_scaling/dds"], 2, "s̈ [1/s²]"))
     for ax, (x, j, label) in zip(axes, series):
         ax.plot(t, nominal[:, j], color="0.4", lw=1.2, ls="--", label="nominal timing")
-        ax.plot(t, x, color="C0", lw=1.8, label="time-scaled")
+        ax.plot(t, x[:n], color="C0", lw=1.8, label="time-scaled")
         ax.set_ylabel(label)
     heading(axes[0], titled(title, "path parameter: time-scaled against nominal"))
-    sc = source.scaler
-    if sc.static is not None:
-        axes[0].axhline(sc.s_end, color="C3", lw=0.9, ls=":", label="stop point")
-        note(axes[0], sc.static.describe())
+    if static is not None:
+        axes[0].axhline(s_end, color="C3", lw=0.9, ls=":", label="stop point")
+        note(axes[0], static.describe())
     axes[0].legend(loc="lower right", fontsize=8)
     finish_time_axis(axes, t)
     return png_bytes(fig)

@@ -86,7 +86,7 @@ X_REST = 1e-8
 #: Points of the deceleration ladder a braking step must find carried (:meth:`_can_brake`).
 LADDER = 4
 #: Relative resolution of the braking curve's ṡ² [1].
-X_TOL = 1e-3
+X_TOL = 1e-4
 #: First step of the bracket searched for the end of the carried s̈ interval [1/s^2] ...
 U_STEP = 0.5
 #: ... doubling up to this [1/s^2] ...
