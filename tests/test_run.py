@@ -19,7 +19,7 @@ SUMMARY_KEYS = {"scenario", "allocator", "complete", "duration_s", "control_dt_s
                 "wall_time_s", "arms", "tracking", "constraint", "internal_wrench",
                 "load_share", "squeeze", "unmet_deficit", "sum_sq_torque", "plant", "robust",
                 "followed", "followed_reasons", "limits", "payload_mass_kg", "provenance",
-                "compiled"}
+                "compiled", "prerun"}
 ARM_KEYS = {"name", "role", "torque_limit", "peak_abs_torque", "peak_abs_required_torque",
             "saturated_time_s", "max_limit_violation", "max_velocity_ratio",
             "min_position_margin_rad", "velocity_limit", "position_limit"}

@@ -24,7 +24,8 @@ from masterhelper.app.runner import run
 from masterhelper.app.scenario import load
 from masterhelper.app.time_scaling import time_scaling_figure
 from masterhelper.cli import main
-from masterhelper.control.time_scaling import OnlineScaler, TimeScalingParams
+from masterhelper.control.time_scaling import OnlineScaler
+from masterhelper.control.time_scaling_params import TimeScalingParams
 from masterhelper.motion.timing import MinimumJerkTiming
 
 FAST = {"trajectory.duration": 0.5}

@@ -67,10 +67,14 @@ def test_panda_case_is_not_followed_and_says_why(panda):
 
 
 def test_strict_exits_1_when_not_followed(tmp_path, capsys):
+    # The plan already leaves torque unmet: --strict refuses before simulating (the
+    # pre-run evaluation, masterhelper.app.prerun); a run that is simulated and not
+    # followed exits 1 too (test_a_followed_run, with a tighter tolerance).
     assert main(["run", PANDA, *FAST, "--set", "simulation.duration=0.06", "--out",
                  str(tmp_path / "strict"), "--strict", *QUIET]) == 1
     err = capsys.readouterr().err
-    assert "run not followed (--strict): torque unmet" in err
+    assert "would leave torque unmet" in err and "(--strict: not run)" in err
+    assert not (tmp_path / "strict").exists()
 
 
 def test_a_followed_run(tmp_path, capsys):

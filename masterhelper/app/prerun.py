@@ -67,11 +67,12 @@ class Forecast:
                 "would help")
 
     def as_json(self) -> dict:
+        """The summary's ``prerun`` (without :attr:`seconds`: a summary reproduces its run)."""
         def one(v: Violation | None):
             return None if v is None else {"t": v.t, "arm": v.arm, "joint": v.joint,
                                            "kind": v.kind, "amount_Nm": v.amount}
-        return {"checked": True, "instants": self.instants, "seconds": self.seconds,
-                "unmet": self.unmet, "failing_instants": self.failing, "first": one(self.first),
+        return {"checked": True, "instants": self.instants, "unmet": self.unmet,
+                "failing_instants": self.failing, "first": one(self.first),
                 "worst": one(self.worst), "last_t_s": self.last_t if self.unmet else None}
 
 

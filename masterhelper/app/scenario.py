@@ -29,7 +29,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from ..control.object_feedback import ObjectFeedbackParams
 from ..control.robust import DEFAULT_VARIANT
-from ..control.time_scaling import TimeScalingParams
+from ..control.time_scaling_params import TimeScalingParams
 from ..errors import ScenarioError, close_matches
 from ..model.team import Team
 from ..motion.trajectories import Trajectory

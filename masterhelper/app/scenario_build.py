@@ -16,8 +16,8 @@ import pinocchio as pin
 
 from ..control.allocator import allocator_class, allocator_names, check_options
 from ..control.robust import ROBUST_VARIANTS
-from ..control.time_scaling import KEYS as TIME_SCALING_KEYS
-from ..control.time_scaling import TimeScalingParams, check_params
+from ..control.time_scaling_params import KEYS as TIME_SCALING_KEYS
+from ..control.time_scaling_params import TimeScalingParams, check_params
 from ..errors import InvalidValue, MasterHelperError, MissingDependency, ShapeError, close_matches
 from ..model.linkage import VirtualLinkage, check_squeeze
 from ..model.payload import SHAPE_TYPES, Payload, check_shape

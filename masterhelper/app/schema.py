@@ -13,7 +13,7 @@ from __future__ import annotations
 from ..control import REGISTRY as ALLOCATORS
 from ..control.object_feedback import KEYS as OBJECT_FEEDBACK_KEYS
 from ..control.robust import DEFAULT_VARIANT, ROBUST_VARIANTS
-from ..control.time_scaling import KEYS as TIME_SCALING_KEYS
+from ..control.time_scaling_params import KEYS as TIME_SCALING_KEYS
 from ..keys import Key
 from ..motion.trajectories import TRAJECTORIES
 from ..sim import PLANTS, SENSORS

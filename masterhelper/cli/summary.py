@@ -40,7 +40,25 @@ def format_summary(s: dict) -> str:
                  f"{c['max_orientation_residual_rad']:.2e} rad;  "
                  f"unmet: {s['unmet_deficit']['max_norm']:.3g} N m")
     lines.append("  " + internal_line(w, s.get("load_share"), s.get("squeeze")))
+    if "time_scaling" in s:
+        lines.append("  " + scaling_line(s["time_scaling"]))
     return "\n".join(lines)
+
+
+def scaling_line(ts: dict) -> str:
+    """The summary's ``time_scaling`` in one line."""
+    if ts["stopped"]:
+        head = (f"time scaling: stopped at s = {ts['stop_s']:.4g}"
+                + (f" (t = {ts['stop_t_s']:.4g} s)" if ts["stop_t_s"] is not None else ""))
+    elif ts["arrived"]:
+        head = (f"time scaling: arrived at {ts['arrival_s']:.4g} s "
+                f"({1e3 * ts['delay_s']:.4g} ms late)")
+    else:
+        head = f"time scaling: not arrived (s = {ts['final_s']:.4g})"
+    ratio = ts["min_speed_ratio"]
+    speed = "" if ratio is None else f", slowest {100 * ratio:.3g} % of the nominal speed"
+    return (f"{head}{speed}; path error {1e3 * ts['path_error_m']:.4g} mm, against the "
+            f"original timing {1e3 * ts['nominal_timing_error']['max_position_error_m']:.4g} mm")
 
 
 def internal_line(w: dict, share: dict | None, squeeze: dict | None) -> str:
