@@ -121,6 +121,25 @@ def test_where_holding_still_fails_it_brakes_to_rest_before_and_stays():
     assert all(s < 0.6137 for s, u, x in box.seen if x > 0 or u != 0)
 
 
+class Stuck(Box):
+    """A box whose s̈ must be 0 from s = 0.7 on: it holds, but cannot brake there."""
+
+    def check(self, s: float, u: float, x: float):
+        if s >= 0.7 and u != 0.0:
+            return Violation(-1, math.nan, "arm", "joint", "unmet", 1.0, s)
+        return super().check(s, u, x)
+
+
+def test_where_nothing_brakes_into_the_rest_of_the_path_it_stops_before_it():
+    scaler = OnlineScaler(Stuck(a=0.5, x_max=0.3), MinimumJerkTiming(1.0), GRID, NO_MARGIN,
+                          1e-3)
+    # the last grid step into 0.7 must brake at both its ends: it cannot at 0.7
+    assert scaler.static is None and scaler.short and scaler.s_end == pytest.approx(0.69)
+    assert "braking curve closes" in scaler.why_short()
+    drive(scaler, 6.0, 1e-3)
+    assert scaler.stopped_at is not None and scaler.s == scaler.s_end and scaler.ds == 0.0
+
+
 def test_time_scaling_settings_are_checked():
     sc = load("ur5_pair_box", {"control.time_scaling": {"mode": "online", "margin": 0.1,
                                                         "max_delay_s": 2.0}})

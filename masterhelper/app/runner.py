@@ -284,8 +284,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | 
             for name, data in figures.items():
                 files.append(write_bytes(tmp / name, data))
             if source is not None:
-                png = time_scaling_figure(scenario.trajectory.timing, log, source.scaler.static,
-                                          source.scaler.s_end, title)
+                png = time_scaling_figure(scenario.trajectory.timing, log,
+                                          source.scaler.why_short(), source.scaler.s_end, title)
                 files.append(write_bytes(tmp / "time_scaling.png", png))
         if (scenario.replay if replay is None else replay) and len(log.t) > 1:
             view = RunView(scenario.team, run_arrays(scenario.team, log), scenario.name,

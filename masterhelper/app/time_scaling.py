@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ..control.time_scaling import OnlineScaler, StaticLimit
+from ..control.time_scaling import OnlineScaler
 from ..figures import column, finish_time_axis, heading, note, png_bytes, titled
 from ..model.team import Team
 from ..motion.path_table import plan_path
@@ -100,41 +100,41 @@ def time_scaling_summary(scenario: Scenario, source: ScaledReference, log: Log) 
     n = len(log.t)
     s, ds = source.s[:n + 1], source.ds[:n + 1]
     nominal_T = scenario.trajectory.duration
-    arrived = sc.stopped_at is not None and sc.static is None
+    arrived = sc.stopped_at is not None and not sc.short
     end = sc.stopped_at if arrived else n * scenario.control_dt
     peak = float(np.max(sc.nominal_ds))
     ds_n = np.interp(s, sc.nominal_s, sc.nominal_ds)
     moving = (ds_n >= RATIO_FLOOR * peak) & (s < sc.s_end - RATIO_TAIL)
     ratio = float(np.min(ds[moving] / ds_n[moving])) if moving.any() else None
     st = sc.static
-    if st is not None:
+    if sc.short:
         ratio = 0.0  # it stopped where the nominal timing goes on
     return {
         **scenario.time_scaling.as_dict(),
         "arrived": bool(arrived),
         "arrival_s": float(sc.stopped_at) if arrived else None,
-        "delay_s": float(end - nominal_T) if st is None else None,
+        "delay_s": None if sc.short else float(end - nominal_T),
         "min_speed_ratio": ratio,
         "final_s": float(s[-1]) if len(s) else 0.0,
-        "stopped": st is not None,
-        "stop_s": None if st is None else float(sc.s_end),
+        "stopped": sc.short,
+        "stop_s": float(sc.s_end) if sc.short else None,
         "hold_limit_s": None if st is None else st.s_fail,
-        "stop_t_s": None if st is None or sc.stopped_at is None else float(sc.stopped_at),
+        "stop_t_s": None if not sc.short or sc.stopped_at is None else float(sc.stopped_at),
         "stop_arm": None if st is None else st.arm,
         "stop_joint": None if st is None else st.joint,
         "stop_kind": None if st is None else st.kind,
         "stop_amount_Nm": None if st is None else st.amount,
-        "stop_reason": None if st is None else st.describe(),
+        "stop_reason": sc.why_short() or None,
         "path_error_m": float(np.max(log.position_error)) if n else 0.0,
         "nominal_timing_error": nominal_errors(scenario, log),
     }
 
 
-def time_scaling_figure(timing: Timing, log: Log, static: StaticLimit | None = None,
-                        s_end: float = 1.0, title: str = "") -> bytes:
+def time_scaling_figure(timing: Timing, log: Log, stop: str = "", s_end: float = 1.0,
+                        title: str = "") -> bytes:
     """``time_scaling.png``: s(t), ṡ(t) and s̈(t) of the run (its log's
-    ``time_scaling/*`` arrays) against the nominal timing's, and the stop point
-    ``s_end`` where holding still beyond it fails (``static``)."""
+    ``time_scaling/*`` arrays) against the nominal timing's, and, for a motion that
+    stops short (``stop``: why), its stop point ``s_end``."""
     n = len(log.t)
     t = log.t
     nominal = np.array([timing.at(float(x)) for x in t]).reshape(n, 3)
@@ -147,9 +147,9 @@ def time_scaling_figure(timing: Timing, log: Log, static: StaticLimit | None = N
         ax.plot(t, x[:n], color="C0", lw=1.8, label="time-scaled")
         ax.set_ylabel(label)
     heading(axes[0], titled(title, "path parameter: time-scaled against nominal"))
-    if static is not None:
+    if stop:
         axes[0].axhline(s_end, color="C3", lw=0.9, ls=":", label="stop point")
-        note(axes[0], static.describe())
+        note(axes[0], stop)
     axes[0].legend(loc="lower right", fontsize=8)
     finish_time_axis(axes, t)
     return png_bytes(fig)

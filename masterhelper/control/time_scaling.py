@@ -20,8 +20,11 @@ At each step, with ``x = ṡ²``:
    end, a finite finish instead of the PD's exponential approach.
 2. **Clamp to what the team can give** at ``(s, x)`` on the reference state:
    ``u ∈ [u_lo, u_hi]``, the interval the allocator carries there with torque
-   limits shrunk by ``margin`` (room for the joint feedback terms), from
-   :meth:`Feasibility.u_range`.
+   limits shrunk by ``margin`` (room for the joint feedback terms): from
+   :meth:`Feasibility.u_range` where it is exact (the affine allocators), else
+   the end of the carried interval the last step's s̈ lies in, found with
+   :meth:`Feasibility.check` from there (:meth:`OnlineScaler._carried`: a few
+   evaluations a step instead of u_range's scan).
 3. **Keep ṡ² under the limit curve** ``X(s) = min(x_vel(s), B(s))``: ``x_vel``
    the largest ṡ² the joint velocity limits allow (:meth:`Feasibility.x_velocity`),
    ``B`` the braking curve, the largest ṡ² from which the team can still brake
@@ -38,8 +41,9 @@ At each step, with ``x = ṡ²``:
 **Beyond statics.** Before the run the scaler looks ahead along the path: the
 first s at which even holding still (``s̈ = ṡ = 0``) is beyond the team
 (:meth:`Feasibility.check`), refined by bisection between grid points, ends the
-path for the scaler. The stop point is the last s found holdable there, the
-braking curve is integrated back from rest at it, and the run brakes to a
+path for the scaler. The stop point is the last s found holdable there (or
+the first grid point before it where the braking curve closes), the braking
+curve is integrated back from rest at it, and the run brakes to a
 stop at that pose and holds it; :class:`StaticLimit` names the arm and the
 joint that cannot hold beyond it. Where not even the start can be held, there
 is nothing to brake to: the run ends after its first control step. No
@@ -168,7 +172,7 @@ class OnlineScaler:
         self.brake = self._braking_curve()
         # Where the curve closes before the stop point (the team cannot brake into the
         # last stretch), the motion rests at the first grid point it closes at.
-        closed = np.nonzero((self.brake <= X_REST) & (self.grid > 0) & (self.grid < self.s_end))[0]
+        closed = np.nonzero((self.brake <= X_REST) & (self.grid < self.s_end))[0]
         if len(closed):
             self.s_end = float(self.grid[closed[0]])
             self.brake[closed[0]:] = 0.0
@@ -248,6 +252,20 @@ class OnlineScaler:
                 B[i] = lo
             nxt_s, nxt_B = s, float(B[i])
         return B
+
+    @property
+    def short(self) -> bool:
+        """The motion stops before the path's end (:attr:`s_end` < 1)."""
+        return self.s_end < 1.0
+
+    def why_short(self) -> str:
+        """Why the motion stops at :attr:`s_end` ("" if it does not)."""
+        if self.static is not None:
+            return self.static.describe()
+        if self.short:
+            return (f"nothing the team carries brakes into the path beyond s = "
+                    f"{self.s_end:.4g} (the braking curve closes there)")
+        return ""
 
     # --------------------------------------------------------------- the law
     def reset(self) -> None:

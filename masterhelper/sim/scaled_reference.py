@@ -103,10 +103,10 @@ class ScaledReference(ReferenceSource):
                                 f"{sc.static.describe()}")
             return True
         if sc.stopped_at is not None and t_next >= self.duration - 1e-12:
-            if sc.static is not None:
+            if sc.short:
                 self.stop_reason = (f"time scaling stopped the motion at s = {sc.s_end:.4g} "
                                     f"(t = {sc.stopped_at:.4g} s) and held it: "
-                                    f"{sc.static.describe()}")
+                                    f"{sc.why_short()}")
             return True
         if k + 1 >= self.steps:
             self.stop_reason = (f"time scaling: not at the path's end (s = {sc.s:.4g}) "
