@@ -18,6 +18,7 @@ from .replay import RunView, write_run_replay
 from .replay_story import pad_run, run_arrays
 from .runner import reference_crossings, reference_for, simulator_for
 from .scenario import Scenario
+from .time_scaling import scaled_reference_for
 from .verdict import add_verdict
 
 COLUMNS = [
@@ -70,7 +71,9 @@ def compare(scenario: Scenario, out_dir: str | Path, *, allocators=None,
         if progress:
             def report(k: int, n: int, i: int = i) -> None:
                 progress(i * n + k, len(runs) * n)
-        log = simulator_for(scenario, name).run(ref, progress=report)
+        # control.time_scaling = "online": each allocator's own time-scaled reference
+        source = scaled_reference_for(scenario, name) if scenario.time_scaling.active else ref
+        log = simulator_for(scenario, name).run(source, progress=report)
         logs[name] = log
         if name not in names:
             continue
