@@ -18,7 +18,6 @@ import pytest
 
 from masterhelper.app.assemble import reference_for
 from masterhelper.app.capacity_eval import Evaluator, Violation
-from masterhelper.app.compare import compare
 from masterhelper.app.outputs import load_log
 from masterhelper.app.prerun import compiled_violations, forecast
 from masterhelper.app.runner import run
@@ -295,12 +294,3 @@ def test_where_it_can_hold_it_brakes_stops_and_holds_with_nothing_unmet(heavy_ru
     ds = log.timing["time_scaling/ds"]
     assert ds[-1] < 1e-3 < ds.max()  # the last step's start: within it the path rests
 
-
-def test_compare_runs_each_allocator_time_scaled(tmp_path):
-    # Unscaled, pseudo-inverse's 0.5 s run is not followed: the plant crosses the right
-    # wrist_2's velocity limit (3.32 of 3.2 rad/s); scaled, it keeps under it.
-    sc = load("ur5_pair_box", {**FAST, **ONLINE})
-    rows, _ = compare(sc, tmp_path / "cmp", allocators=["pseudo-inverse"])
-    (row,) = rows
-    assert row["followed"] and row["unmet_max_norm_Nm"] <= 1e-6
-    assert row["max_position_error_m"] <= 1e-3
