@@ -16,5 +16,5 @@ from retime_acceptance import check_runs, retime_and_run
 def test_runs_at_the_fastest_timings(name, tmp_path):
     results = retime_and_run(name, tmp_path)
     assert check_runs(results) >= 3
-    # The cascade on ur5_ring (1 % margin) and master-only everywhere: static capacity.
+    # Master-only cannot hold any bundled load at rest, even at margin 0.
     assert results["master-only"][0] == "static"

@@ -61,6 +61,8 @@ from .scenario import Scenario
 DEFAULT_GRID = 101
 #: Torque and velocity limits are honoured scaled by ``1 - margin``.
 DEFAULT_MARGIN = 0.01
+#: Below this, a lowered margin (:func:`margins_to_try`) goes to 0.
+MIN_FALLBACK_MARGIN = 0.002
 #: Rounds of "prove, shrink where it fails, TOPP-RA again".
 MAX_ROUNDS = 25
 #: First shrink of a failing grid point's polygon (doubled each time it fails again).
@@ -217,17 +219,24 @@ def retime(scenario: Scenario, allocator: str, *, grid: int = DEFAULT_GRID,
     if table is None:
         table = plan_path(scenario.team, scenario.trajectory, np.linspace(0.0, 1.0, grid))
     ss = table.ss
-    pf = PathFeasibility(scenario, allocator, table, mass=mass, order=order, margin=margin)
-    method = method_for(pf)
-    base = lp_base(pf) if method == "lp" else None
-    stages = [stage(pf, s, method, base) for s in ss]
+    asked = margin
+    for margin in margins_to_try(asked):
+        pf = PathFeasibility(scenario, allocator, table, mass=mass, order=order, margin=margin)
+        method = method_for(pf)
+        base = lp_base(pf) if method == "lp" else None
+        stages = [stage(pf, s, method, base) for s in ss]
+        blocked = [st for st in stages if st.static is not None]
+        if not blocked:
+            break
     out = Retime(allocator, None, ss, None, np.zeros(len(ss)), method=method, margin=margin,
                  control_dt=scenario.control_dt)
-    blocked = [st for st in stages if st.static is not None]
-    if blocked:
+    if blocked:  # even at margin 0: the load is beyond the team at rest
         out.static = blocked[0].static
         out.wall_time_s = time.perf_counter() - start
         return out
+    if margin != asked:
+        out.notes.append(f"margin lowered from {100 * asked:g} % to {100 * margin:g} %: the "
+                         f"team holds the load at rest with less spare than {100 * asked:g} %")
     _check_tangent(table)
     xmax = np.minimum([st.x_velocity * (1.0 - margin) ** 2 for st in stages], 1e10)
     shrink = np.zeros(len(ss))
@@ -259,6 +268,16 @@ def retime(scenario: Scenario, allocator: str, *, grid: int = DEFAULT_GRID,
         out.limiting = _limiting(scenario, allocator, out, mass, order, margin)
     out.wall_time_s = time.perf_counter() - start
     return out
+
+
+def margins_to_try(margin: float) -> list[float]:
+    """The margins :func:`retime` tries in turn: ``margin``, then halved down to
+    :data:`MIN_FALLBACK_MARGIN` and 0, for a team whose spare at rest is below
+    ``margin`` (it is still timed, closer to its limits, and the result says so)."""
+    out = [float(margin)]
+    while out[-1] > MIN_FALLBACK_MARGIN:
+        out.append(out[-1] / 2)
+    return out + ([0.0] if out[-1] > 0 else [])
 
 
 def _check_tangent(table: PathTable) -> None:
@@ -322,5 +341,6 @@ def fastest_scenario(scenario: Scenario, allocator: str | None = None, *,
 def retime_note(result: Retime, scenario: Scenario) -> str:
     """One line saying what ``trajectory.timing = "fastest"`` chose."""
     lim = "" if result.limiting is None else f"; limiting: {result.limiting.describe()}"
+    lim += "".join(f"; {note}" for note in result.notes)
     return (f"trajectory.timing = \"fastest\": {result.allocator}'s fastest timing of the "
             f"path, {result.duration_s:.4g} s (proven at {1 / scenario.control_dt:g} Hz){lim}")

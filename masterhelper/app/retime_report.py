@@ -138,6 +138,7 @@ def format_table(report: RetimeReport) -> str:
         lim = "—" if r.limiting is None else r.limiting.describe()
         lines.append(f"  {name:<16} {r.duration_s:>11.4f} {ratio:>7.2f}x  {lim:<48} "
                      f"yes ({r.rounds} round{'s' if r.rounds != 1 else ''})")
+        lines += [f"  {'':<16} {note}" for note in r.notes]
     for c in report.position_crossings:
         lines.append(f"  the path crosses a position limit (no timing removes it): "
                      f"{c.describe()}")
