@@ -39,7 +39,7 @@ def retime_and_run(name: str, out: Path) -> dict:
         quicker = faster(result, sc.trajectory, TIGHT_FACTOR)
         results[allocator] = ("run", summary, result,
                               failures(sc, allocator, quicker, mass=sc.team.payload.mass,
-                                       first=True))
+                                       margin=result.margin, first=True))
     return results
 
 
@@ -62,6 +62,8 @@ def check_runs(results: dict) -> int:
         assert not summary["limits"]["reference"] and not summary["limits"]["plant"], \
             (allocator, summary["limits"])
         assert summary["followed"], (allocator, summary["followed_reasons"])
-        # Tight: the same timing 3 % faster fails the real limits (no margin) somewhere.
+        # Tight: the same timing 3 % faster fails somewhere the limits it was timed for
+        # (derated by the margin it kept: a team timed at its limits' 99 % may carry
+        # 3 % more speed on its full limits where statics dominate, as on ur5_ring).
         assert quicker, f"{allocator}: {TIGHT_FACTOR}x faster still carried everywhere"
     return ran
