@@ -16,7 +16,13 @@ from ..app.capacity import (
 )
 from ..app.outputs import check_fresh, check_writable, staged_dir, write_json
 from ..app.provenance import provenance
-from .common import EXIT_OK, add_scenario_arguments, load_scenario, on_trajectory
+from .common import (
+    EXIT_OK,
+    add_output_arguments,
+    add_scenario_arguments,
+    load_scenario,
+    on_trajectory,
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -32,10 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "master-helper capacity (every order for m <= 5, pairwise-swap local "
                    "search beyond)")
     p.add_argument("--json", metavar="FILE", help="also write the JSON here")
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-capacity)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the output folder's results (else a folder holding results "
-                   "is refused)")
+    add_output_arguments(p, "runs/<name>-capacity")
     return p
 
 

@@ -38,6 +38,16 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParse
     return p
 
 
+def add_output_arguments(p: argparse.ArgumentParser, default: str,
+                         overwrite_help: str | None = None) -> argparse.ArgumentParser:
+    """``--out DIR`` (``default`` says where it goes otherwise) and ``--overwrite``."""
+    p.add_argument("--out", metavar="DIR", help=f"output folder (default {default})")
+    p.add_argument("--overwrite", action="store_true",
+                   help=overwrite_help or "replace the output folder's results (else a folder "
+                   "holding results is refused)")
+    return p
+
+
 def allocator_help() -> str:
     """``--allocator``'s help: every registered allocator with its summary."""
     return "override the scenario's allocator: " + "; ".join(

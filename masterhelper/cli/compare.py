@@ -9,6 +9,7 @@ from ..app.compare import compare, format_table
 from ..app.outputs import check_fresh, check_writable
 from .common import (
     EXIT_OK,
+    add_output_arguments,
     add_scenario_arguments,
     check_allocator,
     live_progress,
@@ -21,10 +22,7 @@ HELP = "run every allocator on a scenario; print a table; write compare.json and
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = add_scenario_arguments(sub.add_parser("compare", help=HELP, description=HELP))
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-compare)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the output folder's results (else a folder holding results "
-                   "is refused)")
+    add_output_arguments(p, "runs/<name>-compare")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--replay", nargs="?", const="master-helper,master-only", metavar="A,B",
                    help="also write compare_replay.html: these allocators' runs side by side "

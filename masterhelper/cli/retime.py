@@ -13,7 +13,13 @@ from ..app.provenance import provenance
 from ..app.retime import DEFAULT_GRID, DEFAULT_MARGIN, TIGHT_FACTOR
 from ..app.retime_report import check_options, evaluate, format_table, write_plot
 from ..errors import IKError, ScenarioError
-from .common import EXIT_FAILED, EXIT_OK, add_scenario_arguments, load_scenario
+from .common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    add_output_arguments,
+    add_scenario_arguments,
+    load_scenario,
+)
 
 HELP = ("the fastest timing of the scenario's path per allocator (its placements kept, its "
         "timing replaced): every arm within its torque limits, nothing unmet and every joint "
@@ -34,10 +40,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--margin", type=float, default=DEFAULT_MARGIN, metavar="F",
                    help="keep every torque and velocity limit scaled by 1 - F, room for the "
                    f"closed loop's tracking (default {DEFAULT_MARGIN:g})")
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-retime)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the output folder's results (else a folder holding results "
-                   "is refused)")
+    add_output_arguments(p, "runs/<name>-retime")
     return p
 
 

@@ -10,6 +10,7 @@ from ..app.runner import run as run_scenario
 from .common import (
     EXIT_FAILED,
     EXIT_OK,
+    add_output_arguments,
     add_scenario_arguments,
     allocator_help,
     check_allocator,
@@ -31,11 +32,7 @@ HELP = ("simulate a scenario; print the verdict and a summary; write summary.jso
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = add_scenario_arguments(sub.add_parser("run", help=HELP, description=HELP))
-    p.add_argument("--out", metavar="DIR", help="output folder (default: the scenario's "
-                   "output.dir, else runs/<scenario name>)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the output folder's results (else a folder holding results "
-                   "is refused)")
+    add_output_arguments(p, "the scenario's output.dir, else runs/<scenario name>")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when the run is not followed (summary.json followed: false), "
                    "and before simulating (nothing written) when the allocator would leave "

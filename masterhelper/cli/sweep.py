@@ -15,7 +15,14 @@ from ..app.outputs import check_writable
 from ..app.sweep import SEED_KEY, GridError, local_cluster, plan_sweep, resume_rows, sweep
 from ..app.sweep_point import one_line
 from ..errors import MasterHelperError
-from .common import EXIT_FAILED, EXIT_OK, add_scenario_arguments, live_progress, parse_set
+from .common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    add_output_arguments,
+    add_scenario_arguments,
+    live_progress,
+    parse_set,
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -33,10 +40,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"run every point for seeds 0..N-1 (sets {SEED_KEY})")
     p.add_argument("--allocator", action="extend", nargs="+", metavar="NAME",
                    help="allocators to run at every point, or 'all' (default: the scenario's)")
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-sweep)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="discard the results already in --out and compute every point (else "
-                   "the same sweep resumes and another sweep's folder is refused)")
+    add_output_arguments(p, "runs/<name>-sweep",
+                         "discard the results already in --out and compute every point (else "
+                         "the same sweep resumes and another sweep's folder is refused)")
     p.add_argument("--workers", type=int, metavar="N",
                    help=f"local cluster's worker processes (default: cores, {os.cpu_count()})")
     p.add_argument("--scheduler", metavar="ADDRESS",
