@@ -338,7 +338,9 @@ def test_sweep_on_a_dask_cli_cluster_stops_on_sigterm_keeping_rows_and_resumes(
 
 def test_sigterm_mid_run_keeps_the_partial_results(tmp_path):
     out = tmp_path / "run"
-    proc = _cli("run", "paper_planar", "--set", "simulation.dt=1e-5", "--out", str(out),
+    # The "euler" integrator at a 10 µs step: long enough to be interrupted mid-run.
+    proc = _cli("run", "paper_planar", "--set", "simulation.dt=1e-5", "--set",
+                "plant.pinocchio.integrator=euler", "--out", str(out),
                 "--no-replay", "--no-plots")
     line, deadline = proc.stderr.readline(), time.monotonic() + 120
     while "%" not in line and time.monotonic() < deadline:
