@@ -53,8 +53,6 @@ from ..motion.trajectories import Trajectory
 from .capacity_eval import Evaluator, Violation
 from .path_feasibility import PathFeasibility
 from .retime_proof import failures, instants
-from .retime_stage import lp_base, method_for, stage
-from .retime_topp import StagePolygons, limit_curve, topp
 from .scenario import Scenario
 
 #: Grid points along s.
@@ -214,6 +212,11 @@ def retime(scenario: Scenario, allocator: str, *, grid: int = DEFAULT_GRID,
     Raises:
         RetimeError: the path's tangent vanishes at a grid point (no timing can move it).
     """
+    # toppra (it imports matplotlib.pyplot) and scipy cost ~2 s to import: loaded when
+    # a path is retimed, not by every command that imports this module (run, check).
+    from .retime_stage import lp_base, method_for, stage
+    from .retime_topp import StagePolygons, limit_curve, topp
+
     start = time.perf_counter()
     mass = float(scenario.team.payload.mass if mass is None else mass)
     if table is None:
