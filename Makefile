@@ -33,7 +33,10 @@ demo: $(STAMP)
 # parallel suite, so that its workers do not take their cores.
 test: $(STAMP)
 	$(PY) -m pytest -q -n auto --dist loadfile --ignore tests/test_ros2.py
-	$(PY) -m pytest -q tests/test_ros2.py
+	@# The ROS 2 real-time loops share 2 cores with the machine: a loop held off its
+	@# core for tens of ms fails a timing assertion now and then. The failed tests run
+	@# once more (pytest --last-failed); failing twice fails the suite.
+	$(PY) -m pytest -q tests/test_ros2.py || $(PY) -m pytest -q --last-failed tests/test_ros2.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check masterhelper tests benchmarks robots

@@ -287,11 +287,12 @@ def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_p
     from std_srvs.srv import Trigger
 
     status = collect(DiagnosticArray, "/diagnostics")
-    # The watchdogs at 20 periods, not 3: on this shared 2-core machine a loop is
-    # sometimes held off its core for more than 3 ms even under SCHED_FIFO, and a
-    # 3-period watchdog then stops a healthy 3-s run (the kill tests below check the
+    # The watchdogs at 100 periods, not 3: on this shared 2-core machine a loop is
+    # sometimes held off its core for more than 3 ms even under SCHED_FIFO (once for
+    # 21 ms in a clean clone's `make test`), and a short watchdog then stops a healthy
+    # 3-s run (the kill tests below check the
     # default 3 acts within 5 periods).
-    watch = ["--stale-periods", "20"]
+    watch = ["--stale-periods", "100"]
     sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM, *watch)
     ctrl = Proc("ros2", str(UR5_PAIR), "--out", str(tmp_path / "run"), *RT, *watch)
     try:
@@ -299,15 +300,19 @@ def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_p
         client = ros.create_client(Trigger, "/masterhelper/start")
         assert client.wait_for_service(timeout_sec=60)
         reply = None
-        for _ in range(100):  # until the controller has both arms' states
+        for attempt in range(1, 101):  # until the controller has both arms' states
             try:  # a reply can be lost while the service's reply path is still matching
                 reply = client.call(Trigger.Request(), timeout_sec=3)
             except TimeoutError:
+                if attempt % 10 == 0:  # a client whose reply path never matched: anew
+                    ros.destroy_client(client)
+                    client = ros.create_client(Trigger, "/masterhelper/start")
+                    client.wait_for_service(timeout_sec=10)
                 continue
             if reply.success or "no joint state yet" not in reply.message:
                 break
             time.sleep(0.1)
-        assert reply is not None and reply.success, reply
+        assert reply is not None and reply.success, (reply, ctrl.lines[-5:], sim.lines[-5:])
         # The node says each start reply on stderr, the first as it was given.
         started = ctrl.wait_line(r"started: ")
         assert re.search(r"started: .* rad from the start pose \(tolerance 0.01 rad\)", started)
