@@ -287,12 +287,11 @@ def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_p
     from std_srvs.srv import Trigger
 
     status = collect(DiagnosticArray, "/diagnostics")
-    # The watchdogs at 100 periods, not 3: on this shared 2-core machine a loop is
-    # sometimes held off its core for more than 3 ms even under SCHED_FIFO (once for
-    # 21 ms in a clean clone's `make test`), and a short watchdog then stops a healthy
-    # 3-s run (the kill tests below check the
+    # The watchdogs at 20 periods, not 3: on this shared 2-core machine a loop is
+    # sometimes held off its core for more than 3 ms even under SCHED_FIFO, and a
+    # 3-period watchdog then stops a healthy 3-s run (the kill tests below check the
     # default 3 acts within 5 periods).
-    watch = ["--stale-periods", "100"]
+    watch = ["--stale-periods", "20"]
     sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM, *watch)
     ctrl = Proc("ros2", str(UR5_PAIR), "--out", str(tmp_path / "run"), *RT, *watch)
     try:
@@ -352,12 +351,17 @@ def _running_pair(tmp_path, ready, duration: float = 2.0):
     sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
     ctrl = Proc("ros2", str(UR5_PAIR), "--autostart", "--no-plots", "--no-replay",
                 "--set", f"simulation.duration={duration}", "--out", str(tmp_path / "run"), *RT)
-    ctrl.wait_line(r"started: ")
-    end = time.monotonic() + duration / 2
-    time.sleep(0.3)
-    while not ready() and time.monotonic() < end:
-        time.sleep(0.02)
-    assert ready(), "the test's node saw nothing of the running loop"
+    try:
+        ctrl.wait_line(r"started: ")
+        end = time.monotonic() + duration / 2
+        time.sleep(0.3)
+        while not ready() and time.monotonic() < end:
+            time.sleep(0.02)
+        assert ready(), "the test's node saw nothing of the running loop"
+    except BaseException:  # no process outlives a failed start (it would take a core)
+        ctrl.kill()
+        sim.kill()
+        raise
     return sim, ctrl
 
 
