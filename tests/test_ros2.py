@@ -299,15 +299,19 @@ def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_p
         client = ros.create_client(Trigger, "/masterhelper/start")
         assert client.wait_for_service(timeout_sec=60)
         reply = None
-        for _ in range(100):  # until the controller has both arms' states
+        for attempt in range(1, 101):  # until the controller has both arms' states
             try:  # a reply can be lost while the service's reply path is still matching
                 reply = client.call(Trigger.Request(), timeout_sec=3)
             except TimeoutError:
+                if attempt % 10 == 0:  # a client whose reply path never matched: anew
+                    ros.destroy_client(client)
+                    client = ros.create_client(Trigger, "/masterhelper/start")
+                    client.wait_for_service(timeout_sec=10)
                 continue
             if reply.success or "no joint state yet" not in reply.message:
                 break
             time.sleep(0.1)
-        assert reply is not None and reply.success, reply
+        assert reply is not None and reply.success, (reply, ctrl.lines[-5:], sim.lines[-5:])
         # The node says each start reply on stderr, the first as it was given.
         started = ctrl.wait_line(r"started: ")
         assert re.search(r"started: .* rad from the start pose \(tolerance 0.01 rad\)", started)
@@ -347,12 +351,17 @@ def _running_pair(tmp_path, ready, duration: float = 2.0):
     sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
     ctrl = Proc("ros2", str(UR5_PAIR), "--autostart", "--no-plots", "--no-replay",
                 "--set", f"simulation.duration={duration}", "--out", str(tmp_path / "run"), *RT)
-    ctrl.wait_line(r"started: ")
-    end = time.monotonic() + duration / 2
-    time.sleep(0.3)
-    while not ready() and time.monotonic() < end:
-        time.sleep(0.02)
-    assert ready(), "the test's node saw nothing of the running loop"
+    try:
+        ctrl.wait_line(r"started: ")
+        end = time.monotonic() + duration / 2
+        time.sleep(0.3)
+        while not ready() and time.monotonic() < end:
+            time.sleep(0.02)
+        assert ready(), "the test's node saw nothing of the running loop"
+    except BaseException:  # no process outlives a failed start (it would take a core)
+        ctrl.kill()
+        sim.kill()
+        raise
     return sim, ctrl
 
 
