@@ -139,8 +139,7 @@ class Evaluator:
         self.joints = [joint_names(a) for a in self.arms]
         # Per instant, in this order: the reference's state side by side (the compiled
         # cascade's input) and the kinematics (any other allocator's), made on first use.
-        self._flat = [np.ascontiguousarray(np.concatenate([x[p] for p in self.perm], axis=1))
-                      for x in (ref.q, ref.v, ref.a)]
+        self._flat = ref.side_by_side(self.perm)
         self._states: dict[int, TeamState] = {}
 
     def team(self, mass: float) -> Team:

@@ -59,6 +59,16 @@ class TableChecker:
             out[key] = self.value(table[key], spec, k)
         return out
 
+    def mode_or_table(self, value, schema: dict[str, Key], where: str) -> tuple[dict, str]:
+        """A key that is a mode, or a table of ``mode`` and settings (e.g.
+        ``control.object_feedback``): its values with defaults filled in, and the
+        dotted key that names the mode in messages."""
+        if isinstance(value, dict):
+            return self.section(value, schema, where), f"{where}.mode"
+        spec = {k: key.default for k, key in schema.items()}
+        spec["mode"] = value
+        return spec, where
+
     def value(self, value, spec: Key, key: str):
         kind = spec.kind
         if kind == "str":

@@ -126,8 +126,7 @@ def compiled_violations(ev: Evaluator, ctrl: CompiledCascade) -> list[Violation 
     :data:`UNMET_TOL` and :data:`LIMIT_TOL`)."""
     ref, perm = ev.ref, ev.perm
     n = len(ev.times)
-    Q, V, A = (np.ascontiguousarray(np.concatenate([x[p] for p in perm], axis=1))
-               for x in (ref.q, ref.v, ref.a))
+    Q, V, A = ref.side_by_side(perm)
     tau, unmet = np.empty((n, V.shape[1])), np.empty((n, V.shape[1]))
     for k in range(n):
         ctrl.reset()

@@ -136,12 +136,7 @@ class Builder(ArmBuilder, SensingBuilder):
     def time_scaling(self, value) -> TimeScalingParams:
         """``control.time_scaling``: a mode, or a table of mode and the scaler's settings."""
         where = "control.time_scaling"
-        if isinstance(value, dict):
-            spec = self.section(value, TIME_SCALING_KEYS, where)
-            mode_key = f"{where}.mode"
-        else:
-            spec = {k: key.default for k, key in TIME_SCALING_KEYS.items()}
-            spec["mode"], mode_key = value, where
+        spec, mode_key = self.mode_or_table(value, TIME_SCALING_KEYS, where)
         if not isinstance(spec["mode"], str):
             self.fail(mode_key, f"expected \"none\", \"online\" or a table, got {spec['mode']!r}")
         try:

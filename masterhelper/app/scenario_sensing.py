@@ -39,12 +39,7 @@ class SensingBuilder(TableChecker):
         """``control.object_feedback``: a mode, or a table of mode and gains; the
         sensors the mode reads must be in ``[sensors]``."""
         where = "control.object_feedback"
-        if isinstance(value, dict):
-            spec = self.section(value, FEEDBACK_KEYS, where)
-            mode_key = f"{where}.mode"
-        else:
-            spec = {k: key.default for k, key in FEEDBACK_KEYS.items()}
-            spec["mode"], mode_key = value, where
+        spec, mode_key = self.mode_or_table(value, FEEDBACK_KEYS, where)
         try:
             spec["mode"] = check_mode(spec["mode"])
         except InvalidValue as exc:

@@ -23,7 +23,7 @@ import contextvars
 import hashlib
 import threading
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,6 +69,15 @@ class Reference:
     def arm_sample(self, i: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q_d, v_d, a_d)`` of arm i at sample k."""
         return self.q[i][k], self.v[i][k], self.a[i][k]
+
+    def side_by_side(self, order: Sequence[int] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every arm's ``q``, ``v``, ``a`` side by side (the compiled step's flat input),
+        arms in ``order`` (indices; as stored if None): shapes (N, sum nq_i),
+        (N, sum nv_i), (N, sum nv_i), C-contiguous."""
+        idx = range(len(self.q)) if order is None else order
+        return tuple(np.ascontiguousarray(np.concatenate([x[i] for i in idx], axis=1), float)
+                     for x in (self.q, self.v, self.a))
 
 
 def joint_rates(J: np.ndarray, task: np.ndarray,

@@ -29,12 +29,12 @@ import numpy as np
 
 from ..control.compiled import CompiledCascade
 from ..errors import MasterHelperError
-from ..motion.planning import Reference
 from ..native import _cascade
 from .closed_chain import ClosedChain
 from .integrators import PROJECTION_ITERATIONS
 from .log import Log, Recorder
 from .plant import JointFriction
+from .reference_source import ArraySource
 
 #: Wall time [s] between the loop's returns to Python (interrupts, progress).
 CHUNK_SECONDS = 0.1
@@ -54,23 +54,22 @@ def applies(sim) -> bool:
             and sim.squeeze_feedback is None)
 
 
-def _side_by_side(per_arm: list) -> np.ndarray:
-    return np.ascontiguousarray(np.concatenate(per_arm, axis=1), float)
-
-
-def run(sim, ref: Reference, progress: Callable[[int, int], None] | None = None,
+def run(sim, src: ArraySource, progress: Callable[[int, int], None] | None = None,
         should_stop: Callable[[], bool] | None = None) -> Log:
     """:meth:`Simulator.run` (after its reset) in compiled chunks; the same log.
 
     Args:
         sim: A :class:`~masterhelper.sim.simulator.Simulator` that :func:`applies`.
-        ref: Reference sampled at the control period.
+        src: The reference sampled at the control period, with its joint arrays side
+            by side.
         progress: Called as ``progress(k, N)`` after every chunk.
         should_stop: Polled after every chunk; True ends the run (log incomplete).
     """
     plant, ctrl = sim.plant, sim.controller
     team = ctrl.team
-    m, N = team.m, len(ref.times)
+    ref = src.ref
+    Q_d, V_d, A_d = src.joint_arrays
+    N = len(ref.times)
     steps = N - 1
     rec = Recorder(team, steps)
     out = ctrl.out
@@ -91,9 +90,7 @@ def run(sim, ref: Reference, progress: Callable[[int, int], None] | None = None,
         "tau": out.tau, "required": out.required, "zero_payload": out.zero_payload,
         "deficit": out.deficit, "untransmitted": out.untransmitted,
         "saturated": out.saturated, "handed_on": out.handed_on, "squeeze": out.squeeze,
-        "Q_d": _side_by_side([ref.q[i] for i in range(m)]),
-        "V_d": _side_by_side([ref.v[i] for i in range(m)]),
-        "A_d": _side_by_side([ref.a[i] for i in range(m)]),
+        "Q_d": Q_d, "V_d": V_d, "A_d": A_d,
         "ref_poses": np.ascontiguousarray([p.homogeneous for p in ref.object_poses], float),
         "log_t": rec.t, "log_q": rec.q, "log_v": rec.v, "log_q_d": rec.q_d,
         "log_tau": rec.tau, "log_required": rec.required, "log_zero_payload": rec.zero_payload,

@@ -82,9 +82,8 @@ class ArraySource(ReferenceSource):
     def __init__(self, ref: Reference):
         self.ref = ref
         self.steps = len(ref.times) - 1
-        m = len(ref.q)
-        self._flat = tuple(np.ascontiguousarray(np.concatenate([x[i] for i in range(m)], axis=1))
-                           for x in (ref.q, ref.v, ref.a))
+        #: Every arm's q, v, a side by side (:meth:`Reference.side_by_side`).
+        self.joint_arrays = ref.side_by_side()
 
     def time(self, k: int) -> float:
         return float(self.ref.times[k])
@@ -93,7 +92,7 @@ class ArraySource(ReferenceSource):
         return ReferenceSample.of(self.ref, k)
 
     def flat(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        Q, V, A = self._flat
+        Q, V, A = self.joint_arrays
         return Q[k], V[k], A[k]
 
     def object_pose(self, k: int) -> pin.SE3:

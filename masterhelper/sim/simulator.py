@@ -124,7 +124,7 @@ class Simulator:
             first = src.sample(0)
             plant.reset(list(first.q), list(first.v), src.object_pose(0), src.object_twist(0))
         if type(src) is ArraySource and compiled_run.applies(self):
-            return compiled_run.run(self, src.ref, progress, should_stop)
+            return compiled_run.run(self, src, progress, should_stop)
         outer = [x for x in (self.sensors, self.object_feedback, self.squeeze_feedback)
                  if x is not None]
         for x in outer:
