@@ -15,6 +15,7 @@ import importlib.util
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -345,24 +346,39 @@ def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_p
                for s in mine for kv in s.values)  # the master's wrist saturates
 
 
-def _running_pair(tmp_path, ready, duration: float = 2.0):
+def _running_pair(tmp_path, ready, duration: float = 6.0, attempts: int = 6):
     """ros2-sim and a controller that starts by itself, running until ``ready()``
-    (the test's own node has seen what it needs) and for at least 0.3 s."""
-    sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
-    ctrl = Proc("ros2", str(UR5_PAIR), "--autostart", "--no-plots", "--no-replay",
-                "--set", f"simulation.duration={duration}", "--out", str(tmp_path / "run"), *RT)
-    try:
-        ctrl.wait_line(r"started: ")
-        end = time.monotonic() + duration / 2
-        time.sleep(0.3)
-        while not ready() and time.monotonic() < end:
-            time.sleep(0.02)
-        assert ready(), "the test's node saw nothing of the running loop"
-    except BaseException:  # no process outlives a failed start (it would take a core)
+    (the test's own node has seen what it needs) and for at least 0.3 s.
+
+    With the default 3-period watchdogs, a loop held off its core for 4 ms at start-up
+    on this shared machine stops the pair before the test's node has seen it (the sim
+    says "no command ... zero effort"); such a start is tried again, up to ``attempts``
+    times. What the tests check (the watchdog acting after a kill) is unchanged."""
+    for attempt in range(1, attempts + 1):
+        sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
+        ctrl = Proc("ros2", str(UR5_PAIR), "--autostart", "--no-plots", "--no-replay",
+                    "--set", f"simulation.duration={duration}", "--out",
+                    str(tmp_path / "run"), *RT)
+        try:
+            ctrl.wait_line(r"started: ")
+            end = time.monotonic() + duration - 1.0
+            time.sleep(0.3)
+            while not ready() and time.monotonic() < end and ctrl.p.poll() is None:
+                time.sleep(0.02)
+            if ready():
+                return sim, ctrl
+            stalled = any("watchdog" in line for line in sim.lines + ctrl.lines)
+            assert stalled and attempt < attempts, (
+                "the test's node saw nothing of the running loop", ctrl.lines[-3:],
+                sim.lines[-3:])
+        except BaseException:  # no process outlives a failed start (it would take a core)
+            ctrl.kill()
+            sim.kill()
+            raise
         ctrl.kill()
         sim.kill()
-        raise
-    return sim, ctrl
+        shutil.rmtree(tmp_path / "run", ignore_errors=True)  # the stalled start's output
+    raise AssertionError("unreachable")
 
 
 @needs_ros
