@@ -1,7 +1,8 @@
 """Wall time of the closed-chain simulation next to its physics floor and its accuracy.
 
 For each scenario (default: the paper's and the UR5 pair), plans the reference
-once (``motion.planning.plan``, timed on its own), then, for each integrator
+(``motion.planning.plan``, timed on its own: the median of ``--repeats`` plans),
+then, for each integrator
 (``plant.pinocchio.integrator``; default: the plant's default and the first
 plant's "euler" at the scenario's ``simulation.dt``), runs the simulation
 ``--repeats`` times and reports:
@@ -131,7 +132,7 @@ def markdown(report: dict) -> str:
                      f"{r['faster_than_real_time']:.1f} | "
                      f"{1e3 * r['max_position_error_m']:.5f} | "
                      f"{1e3 * r['error_vs_converged_m']:.2g} | "
-                     f"{r['max_position_residual_m']:.2g} | {plan_s:.2f} | "
+                     f"{r['max_position_residual_m']:.2g} | {plan_s:.3f} | "
                      f"{plan_s / r['wall_s']:.2f} |")
     return ("\n".join(lines) + f"\n\nConverged: rk4 x{report['converged_steps']} per control "
             f"period. Machine: {report['machine']}; versions: {report['versions']}\n")
@@ -154,11 +155,14 @@ def main(argv=None) -> int:
     results, planning = [], {}
     for name in args.scenarios:
         sc = scenario_mod.load(name)
-        tic = time.perf_counter()
-        ref = plan(sc.team, sc.trajectory, sc.sample_times())
-        planning[sc.name] = time.perf_counter() - tic
-        print(f"bench_sim: {name}: planning {planning[sc.name]:.2f} s; converged run ...",
-              file=sys.stderr, flush=True)
+        walls = []
+        for _ in range(max(1, args.repeats)):  # timed as the simulation is: the median
+            tic = time.perf_counter()
+            ref = plan(sc.team, sc.trajectory, sc.sample_times())
+            walls.append(time.perf_counter() - tic)
+        planning[sc.name] = statistics.median(walls)
+        print(f"bench_sim: {name}: planning {planning[sc.name]:.3f} s (first call "
+              f"{walls[0]:.3f} s); converged run ...", file=sys.stderr, flush=True)
         fine = scenario_mod.load(name, {"plant.pinocchio.integrator": "rk4",
                                         "plant.pinocchio.rk_steps": args.converged_steps})
         converged = object_positions(simulator_for(fine).run(ref))

@@ -4,12 +4,16 @@
 // and masterhelper/motion/ik.py (solve_ik): this file computes the same numbers,
 // to round-off, in one call per arm instead of Python calls per sample and per
 // iteration. Damped Newton (Levenberg-Marquardt) on SE(3) per sample,
-// warm-started from the previous sample; then the joint rates and accelerations
-// through the pseudo-inverse of the task rows of the LOCAL tool Jacobian.
-// Kinematics and spatial algebra come from Pinocchio: forwardKinematics and
-// updateFramePlacement, computeJointJacobians + getFrameJacobian (the numbers of
-// computeFrameJacobian, which the Python calls), log6, Jlog6, SE3 actions,
-// integrate, difference, getFrameAcceleration for the drift J̇ q̇.
+// warm-started from the previous sample (a non-redundant arm from the previous
+// sample's second-order extrapolation: the same solution to the IK tolerance in
+// fewer iterations); then the joint rates and accelerations through the
+// pseudo-inverse of the task rows of the LOCAL tool Jacobian, taken at the
+// converged iteration. Kinematics and spatial algebra come from Pinocchio:
+// computeJointJacobians(q) (forwardKinematics' placements and the joint
+// Jacobians in one pass) + updateFramePlacement + getFrameJacobian (the numbers
+// of framesForwardKinematics and computeFrameJacobian, which the Python calls),
+// log6, Jlog6, SE3 actions, integrate, difference, forwardKinematics +
+// getFrameAcceleration for the drift J̇ q̇.
 
 // Pinocchio first: it sets the Boost.MPL limits that boost::python then uses.
 #include <pinocchio/fwd.hpp>
@@ -80,42 +84,46 @@ struct Settings {
   int max_iter;
 };
 
+// Task-space matrices of a non-redundant arm (d = nv <= 6): no heap.
+using SmallMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 6, 6>;
+
 class ArmPlanner {
  public:
   ArmPlanner(const Model &model, pinocchio::FrameIndex frame, std::vector<Eigen::Index> rows,
              const Settings &s)
       : model_(model), data_(model), frame_(frame), rows_(std::move(rows)), s_(s),
         nq_(model.nq), nv_(model.nv), d_(static_cast<Eigen::Index>(rows_.size())),
-        J_(6, nv_), Je_(d_, nv_), q_next_(nq_), step_(nv_), diff_(nv_) {}
+        J_(6, nv_), full_(6, nv_), Je_(d_, nv_), A_(d_, d_), lu_(d_), e_(d_), task_(d_),
+        q_next_(nq_), step_(nv_), diff_(nv_), zero_(VectorXd::Zero(nv_)) {}
 
   bool redundant() const { return nv_ > d_; }
 
   // ik.solve_ik: damped Newton from q (overwritten by the solution). Returns
-  // whether it converged; *residual is the last task-row error norm.
+  // whether it converged; *residual is the last task-row error norm. On return
+  // the kinematics (and J_) are those of q: rates() continues from them.
   bool solve(const SE3 &target, VectorXd &q, const VectorXd &posture, const VectorXd &lower,
              const VectorXd &upper, double *residual) {
     double err_norm = INFINITY;
     Matrix6 Jlog;
-    VectorXd e(d_);
     for (int it = 0; it < s_.max_iter; ++it) {
-      pinocchio::forwardKinematics(model_, data_, q);
-      pinocchio::updateFramePlacement(model_, data_, frame_);
+      kinematics(q);
       const SE3 tool_M_target = data_.oMf[frame_].actInv(target);
       const Vector6 err = pinocchio::log6(tool_M_target).toVector();
-      for (Eigen::Index r = 0; r < d_; ++r) e(r) = err(rows_[r]);
-      err_norm = e.norm();
+      for (Eigen::Index r = 0; r < d_; ++r) e_(r) = err(rows_[r]);
+      err_norm = e_.norm();
       if (err_norm < s_.tol) {
         *residual = err_norm;
         return true;
       }
-      jacobian();
       // d log6(T^-1 T_d) / dq = -Jlog6(T_d^-1 T) J
       pinocchio::Jlog6(tool_M_target.inverse(), Jlog);
-      const Matrix6x6Product full = Jlog * J_;
-      for (Eigen::Index r = 0; r < d_; ++r) Je_.row(r) = full.row(rows_[r]);
-      MatrixXd A = Je_ * Je_.transpose();
-      A.diagonal().array() += s_.damping;
-      step_ = Je_.transpose() * A.partialPivLu().solve(e);
+      full_.noalias() = Jlog * J_;
+      for (Eigen::Index r = 0; r < d_; ++r) Je_.row(r) = full_.row(rows_[r]);
+      A_.noalias() = Je_ * Je_.transpose();
+      A_.diagonal().array() += s_.damping;
+      lu_.compute(A_);
+      task_ = lu_.solve(e_);
+      step_.noalias() = Je_.transpose() * task_;
       if (redundant()) {  // drift the spare freedom toward the posture (null space of Je)
         pinocchio::difference(model_, q, posture, diff_);
         step_ += null_space(Eigen::JacobiSVD<MatrixXd>(Je_, Eigen::ComputeThinU |
@@ -131,55 +139,92 @@ class ArmPlanner {
     return false;
   }
 
-  // planning.plan's rates at q, right after solve() converged there (its kinematic
-  // pass is reused): v from the tool twist, a from its acceleration (J̇ q̇ removed),
-  // plus the null-space posture terms of a redundant arm; returns the null-space
-  // rate (zero for a non-redundant arm).
+  // planning.plan's rates at q, right after solve() converged there (its
+  // kinematics and tool Jacobian are reused): v from the tool twist, a from its
+  // acceleration (J̇ q̇ removed), plus the null-space posture terms of a redundant
+  // arm; returns the null-space rate (zero for a non-redundant arm).
   void rates(const VectorXd &q, const VectorXd &seed, const Vector6 &nu_tool,
              const Vector6 &a_tool, VectorXd &v, VectorXd &a, VectorXd &null_rate) {
-    jacobian();
     for (Eigen::Index r = 0; r < d_; ++r) Je_.row(r) = J_.row(rows_[r]);
-    // planning.joint_rates for both the rates and the accelerations: one SVD, one LU.
-    Eigen::JacobiSVD<MatrixXd> svd(Je_, redundant() ? Eigen::ComputeThinU | Eigen::ComputeThinV
-                                                    : 0);
-    const VectorXd &s = svd.singularValues();
-    const double s0 = s(0), sl = s(s.size() - 1);
-    const double lam2 = sl * s_.max_condition > s0 ? 0.0 : std::pow(s0 / s_.max_condition, 2);
-    MatrixXd gram = Je_ * Je_.transpose();
-    gram.diagonal().array() += lam2;
-    const Eigen::PartialPivLU<MatrixXd> lu(gram);
-    VectorXd task(d_);
-    for (Eigen::Index r = 0; r < d_; ++r) task(r) = nu_tool(rows_[r]);
-    v = Je_.transpose() * lu.solve(task);
-    MatrixXd N;
     if (redundant()) {
-      N = null_space(svd, Je_);
-      pinocchio::difference(model_, seed, q, diff_);
-      null_rate = N * (-s_.posture_gain * diff_);
-      v += null_rate;
-    } else {
-      null_rate.setZero();
+      redundant_rates(q, seed, nu_tool, a_tool, v, a, null_rate);
+      return;
     }
-    pinocchio::forwardKinematics(model_, data_, q, v, VectorXd::Zero(nv_));
-    const Vector6 drift =
-        pinocchio::getFrameAcceleration(model_, data_, frame_, pinocchio::LOCAL).toVector();
-    const Vector6 rhs = a_tool - drift;
+    // planning.joint_rates for both the rates and the accelerations: one LU (and
+    // an SVD only where the cheap bound cannot rule out damping).
+    const SmallMatrix J = Je_;
+    SmallMatrix gram = J * J.transpose();
+    Eigen::PartialPivLU<SmallMatrix> lu(gram);
+    if (!well_conditioned(gram, lu)) {
+      const double lam2 = damping(Eigen::JacobiSVD<SmallMatrix>(J).singularValues());
+      gram.diagonal().array() += lam2;
+      lu.compute(gram);
+    }
+    Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 6, 1> task(d_);
+    for (Eigen::Index r = 0; r < d_; ++r) task(r) = nu_tool(rows_[r]);
+    v = J.transpose() * lu.solve(task);
+    null_rate.setZero();
+    const Vector6 rhs = a_tool - drift(q, v);
     for (Eigen::Index r = 0; r < d_; ++r) task(r) = rhs(rows_[r]);
-    a = Je_.transpose() * lu.solve(task);
-    if (redundant()) a += N * (-s_.posture_gain * v);
+    a = J.transpose() * lu.solve(task);
   }
 
   const Model &model() const { return model_; }
 
  private:
-  using Matrix6x6Product = Eigen::Matrix<double, 6, Eigen::Dynamic>;
-
-  // The LOCAL tool Jacobian at the configuration of the last forwardKinematics
-  // (computeFrameJacobian's numbers, without another kinematic pass).
-  void jacobian() {
-    pinocchio::computeJointJacobians(model_, data_);
+  // forwardKinematics + updateFramePlacement + the LOCAL tool Jacobian at q in
+  // one pass (computeJointJacobians(q) places the joints as forwardKinematics
+  // does; getFrameJacobian then gives computeFrameJacobian's numbers).
+  void kinematics(const VectorXd &q) {
+    pinocchio::computeJointJacobians(model_, data_, q);
+    pinocchio::updateFramePlacement(model_, data_, frame_);
     J_.setZero();
     pinocchio::getFrameJacobian(model_, data_, frame_, pinocchio::LOCAL, J_);
+  }
+
+  // planning.joint_rates's lambda^2: 0 unless cond(J) > max_condition.
+  template <class Values>
+  double damping(const Values &s) const {
+    const double s0 = s(0), sl = s(s.size() - 1);
+    return sl * s_.max_condition > s0 ? 0.0 : std::pow(s0 / s_.max_condition, 2);
+  }
+
+  // Whether cond(J) < max_condition for certain, so that joint_rates does not damp
+  // (its SVD would give lambda = 0): gram = J J^T and its LU. cond(J)^2 =
+  // lambda_max(gram) / lambda_min(gram) <= trace(gram) trace(gram^-1) (both
+  // positive definite), at most d^2 cond(J)^2; a margin of 4 covers the round-off
+  // of the inverse. Otherwise (nearer the threshold) the caller takes the SVD.
+  bool well_conditioned(const SmallMatrix &gram, const Eigen::PartialPivLU<SmallMatrix> &lu)
+      const {
+    const double bound = gram.trace() * lu.inverse().trace();
+    return std::isfinite(bound) && bound > 0.0 &&
+           bound < 0.25 * s_.max_condition * s_.max_condition;
+  }
+
+  // The tool's drift J̇ q̇ (LOCAL, [linear; angular]): its spatial acceleration at q̈ = 0.
+  Vector6 drift(const VectorXd &q, const VectorXd &v) {
+    pinocchio::forwardKinematics(model_, data_, q, v, zero_);
+    return pinocchio::getFrameAcceleration(model_, data_, frame_, pinocchio::LOCAL).toVector();
+  }
+
+  // rates() of a redundant arm: the pseudo-inverse rates plus the null-space terms.
+  void redundant_rates(const VectorXd &q, const VectorXd &seed, const Vector6 &nu_tool,
+                       const Vector6 &a_tool, VectorXd &v, VectorXd &a, VectorXd &null_rate) {
+    Eigen::JacobiSVD<MatrixXd> svd(Je_, Eigen::ComputeThinU | Eigen::ComputeThinV);
+    const double lam2 = damping(svd.singularValues());
+    MatrixXd gram = Je_ * Je_.transpose();
+    gram.diagonal().array() += lam2;
+    const Eigen::PartialPivLU<MatrixXd> lu(gram);
+    for (Eigen::Index r = 0; r < d_; ++r) task_(r) = nu_tool(rows_[r]);
+    v = Je_.transpose() * lu.solve(task_);
+    const MatrixXd N = null_space(svd, Je_);
+    pinocchio::difference(model_, seed, q, diff_);
+    null_rate = N * (-s_.posture_gain * diff_);
+    v += null_rate;
+    const Vector6 rhs = a_tool - drift(q, v);
+    for (Eigen::Index r = 0; r < d_; ++r) task_(r) = rhs(rows_[r]);
+    a = Je_.transpose() * lu.solve(task_);
+    a += N * (-s_.posture_gain * v);
   }
 
   // I - pinv(J) J, pinv as numpy.linalg.pinv (singular values above 1e-15 x the largest).
@@ -200,9 +245,10 @@ class ArmPlanner {
   std::vector<Eigen::Index> rows_;
   Settings s_;
   Eigen::Index nq_, nv_, d_;
-  Data::Matrix6x J_;
-  MatrixXd Je_;
-  VectorXd q_next_, step_, diff_;
+  Data::Matrix6x J_, full_;
+  MatrixXd Je_, A_;
+  Eigen::PartialPivLU<MatrixXd> lu_;
+  VectorXd e_, task_, q_next_, step_, diff_, zero_;
 };
 
 void check_rows(const char *what, size_t got, size_t want) {
@@ -270,7 +316,7 @@ std::tuple<int, int64_t, double> plan_arm(
   const VectorXd upper = Eigen::Map<const VectorXd>(upper_in.data(), nq);
 
   VectorXd q_prev = seed, guess(nq), q(nq), v(nv), a(nv), null_rate = VectorXd::Zero(nv);
-  VectorXd jump_step(nv), null_step(nv);
+  VectorXd jump_step(nv), null_step(nv), extrapolation(nv);
   for (size_t k = 0; k < n; ++k) {
     const double t = times(k);
     guess = q_prev;
@@ -278,12 +324,26 @@ std::tuple<int, int64_t, double> plan_arm(
       null_step = (t - times(k - 1)) * null_rate;
       pinocchio::integrate(model, q_prev, null_step, guess);
     }
-    const SE3 pose(Eigen::Map<const Matrix3R>(rotations.data() + 9 * k),
-                   Eigen::Map<const Eigen::Vector3d>(translations.data() + 3 * k));
-    q = guess;
+    const SE3 target = SE3(Eigen::Map<const Matrix3R>(rotations.data() + 9 * k),
+                           Eigen::Map<const Eigen::Vector3d>(translations.data() + 3 * k)) *
+                       grasp;
     double residual = 0.0;
-    if (!planner.solve(pose * grasp, q, seed, lower, upper, &residual))
-      return {kNoConvergence, static_cast<int64_t>(k), residual};
+    bool solved = false;
+    if (k && !planner.redundant()) {
+      // A non-redundant arm's solution near q_prev is unique: start from the
+      // second-order extrapolation q_prev + h v + h^2/2 a, one Newton step from it
+      // at the run's spacing where q_prev takes two or three. The solution is the
+      // same to the IK tolerance; from q_prev again if it does not converge.
+      const double h = t - times(k - 1);
+      extrapolation = h * v + (0.5 * h * h) * a;
+      pinocchio::integrate(model, q_prev, extrapolation, q);
+      solved = planner.solve(target, q, seed, lower, upper, &residual);
+    }
+    if (!solved) {
+      q = guess;
+      if (!planner.solve(target, q, seed, lower, upper, &residual))
+        return {kNoConvergence, static_cast<int64_t>(k), residual};
+    }
     if (k) {
       pinocchio::difference(model, q_prev, q, jump_step);
       const double jump = jump_step.cwiseAbs().maxCoeff();

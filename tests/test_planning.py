@@ -168,3 +168,52 @@ def test_sweep_points_share_one_plan():
     assert {k: v for k, v in heavy.items() if not k.startswith(skip)} == \
         {k: v for k, v in fresh.items() if not k.startswith(skip)}
     assert heavy != light
+
+
+@pytest.mark.parametrize("fixture", ["paper", "ur5_pair"])
+def test_damped_rates_equal_the_python_ones(request, fixture):
+    """Where the rates are damped (a max_condition below the Jacobians' condition
+    numbers, 4-11 on these paths) the compiled planner takes the SVD the Python's
+    joint_rates takes, and agrees with it to 1e-10; the rates do change."""
+    sc = request.getfixturevalue(fixture)
+    times = sc.sample_times()[:30]
+    kwargs = {"max_condition": 6.0}
+    compiled = plan(sc.team, sc.trajectory, times, **kwargs)
+    python = plan(sc.team, sc.trajectory, times, compiled=False, **kwargs)
+    plain = plan(sc.team, sc.trajectory, times)
+    for i in range(sc.team.m):
+        for x in ("q", "v", "a"):
+            np.testing.assert_allclose(getattr(compiled, x)[i], getattr(python, x)[i],
+                                       rtol=0, atol=TOL)
+    np.testing.assert_allclose(compiled.q[0], plain.q[0], rtol=0, atol=TOL)
+    assert np.abs(compiled.v[0] - plain.v[0]).max() > 1e-6  # damped: not the exact rates
+
+
+def _retimed(sc):
+    from masterhelper.motion.timing import MinimumJerkTiming
+    return sc.trajectory.retimed(MinimumJerkTiming(sc.trajectory.duration))
+
+
+@pytest.mark.parametrize("fixture, make", [
+    ("paper", lambda sc: sc.trajectory),  # the sinusoid's closed form
+    ("paper", lambda sc: Sinusoid(sc.trajectory.center, [0.3, -0.2, 0.1], 3.0, 0.2, 2.0)),
+    ("paper", _retimed),                  # path and timing composed, sample by sample
+    ("ur5_pair", lambda sc: sc.trajectory),  # min-jerk: exp6 in one compiled call
+], ids=["sinusoid", "curved-sinusoid", "retimed", "min-jerk"])
+def test_batched_samples_equal_the_samples(request, fixture, make):
+    """Trajectory.sample_many (the compiled planner's input) equals sample() at every
+    time, before, during and after the motion."""
+    trajectory = make(request.getfixturevalue(fixture))
+    times = np.concatenate([[-0.5], np.linspace(0.0, trajectory.duration, 41),
+                            [trajectory.duration + 0.5]])
+    batch = trajectory.sample_many(times)
+    for k, t in enumerate(times):
+        pose, twist, acc = trajectory.sample(float(t))
+        np.testing.assert_allclose(batch.pose(k).homogeneous, pose.homogeneous, rtol=0,
+                                   atol=1e-14)
+        np.testing.assert_allclose(batch.twists[k], twist, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(batch.accelerations[k], acc, rtol=0, atol=1e-14)
+    poses = batch.poses()
+    assert len(poses) == len(times) and all(isinstance(p, pin.SE3) for p in poses)
+    np.testing.assert_array_equal(poses[3].homogeneous, batch.pose(3).homogeneous)
+    assert np.abs(batch.twists).max() > 0.01  # it moves

@@ -9,11 +9,13 @@ Each arm's joint reference follows from the chains (master-helper.md):
 with ``J_i^+`` the inverse of the task rows of the LOCAL tool Jacobian (the
 pseudo-inverse plus a null-space posture term for redundant arms).
 
-:func:`plan` runs each arm's path in one compiled call (``_cascade.plan_arm``,
-src/ik.cpp); ``plan(..., compiled=False)`` is the readable Python it follows,
-to round-off. Within :func:`plan_once` (a sweep's points, ``capacity``) each
-arm's reference is planned once per process for what it depends on
-(:func:`arm_key`, :func:`trajectory_key`) and reused.
+:func:`plan` samples the path in one batch (:meth:`Trajectory.sample_many`)
+and runs each arm's path in one compiled call (``_cascade.plan_arm``,
+src/ik.cpp); ``plan(..., compiled=False)`` is the readable Python it follows
+(sample by sample, :func:`solve_ik` per sample), to round-off and the IK
+tolerance (see :func:`_plan_arm_compiled`). Within :func:`plan_once` (a
+sweep's points, ``capacity``) each arm's reference is planned once per process
+for what it depends on (:func:`arm_key`, :func:`trajectory_key`) and reused.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from ..model.team import Team
 from ..native import _cascade
 from .ik import DAMPING, MAX_ITER, MAX_STEP, TOL, position_limits, solve_ik
 from .ik_start import choose_start
-from .trajectories import Trajectory
+from .trajectories import PathSamples, Trajectory
 
 #: Above this condition number of the task Jacobian, :func:`joint_rates` damps.
 MAX_CONDITION = 1e6
@@ -97,7 +99,7 @@ def joint_rates(J: np.ndarray, task: np.ndarray,
 
 def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
          max_joint_step: float = 0.5, posture_gain: float = 1.0,
-         compiled: bool = True) -> Reference:
+         max_condition: float = MAX_CONDITION, compiled: bool = True) -> Reference:
     """Each arm's joint reference along the trajectory (IK warm-started sample to sample).
 
     Redundant arms (more joints than task rows) use the pseudo-inverse and hold
@@ -115,9 +117,12 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
         max_joint_step: A larger change of any joint between two samples [rad]
             is reported as an IK branch jump.
         posture_gain: Null-space posture gain [1/s] for redundant arms.
-        compiled: Each arm's path in one compiled call (src/ik.cpp); False runs
-            the Python below (:func:`solve_ik` per sample), which it equals to
-            round-off.
+        max_condition: Above this condition number of an arm's task Jacobian its
+            rates are damped (:func:`joint_rates`).
+        compiled: The path sampled in one batch and each arm's path in one
+            compiled call (src/ik.cpp); False runs the Python below (the path and
+            :func:`solve_ik` per sample), which it equals to round-off and the IK
+            tolerance.
 
     Returns:
         The sampled :class:`Reference`. Within :func:`plan_once`, arms whose
@@ -129,39 +134,46 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
     """
     times = np.array(times, dtype=float).reshape(-1)
     cache = _ACTIVE.get()
-    settings = (float(max_joint_step), float(posture_gain), bool(compiled))
+    settings = (float(max_joint_step), float(posture_gain), float(max_condition),
+                bool(compiled))
     path_key = trajectory_key(trajectory, times) if cache is not None else None
-    samples = cache.get(("path", path_key)) if cache is not None else None
+    samples = cache.get(("path", path_key, compiled)) if cache is not None else None
     if samples is None:
-        samples = _sample(trajectory, times)
+        # Compiled: batched (trajectory.sample_many); Python: sample by sample.
+        samples = trajectory.sample_many(times) if compiled else _sample(trajectory, times)
         if cache is not None:
-            cache.put(("path", path_key), samples)
-    poses, twists, accs = samples
+            cache.put(("path", path_key, compiled), samples)
+    if compiled:
+        twists, accs = samples.twists, samples.accelerations
+        first = samples.pose(0) if len(times) else None
+    else:
+        poses, twists, accs = samples
+        first = poses[0] if len(times) else None
     qs, vs, as_ = [], [], []
     starts = {}
     for arm, grasp in zip(team.arms, team.grasps):
         seed = arm.ik_seed
         if not arm.ik_seed_given and len(times):  # several starts; the posture follows
-            starts[arm.name] = choose_start(arm, poses[0] * grasp, float(times[0]))
+            starts[arm.name] = choose_start(arm, first * grasp, float(times[0]))
             seed = starts[arm.name].q
         key = (("arm", arm_key(arm, grasp), np.asarray(seed, dtype=float).tobytes(), path_key,
                 settings) if cache is not None else None)
         planned = cache.get(key) if cache is not None else None
         if planned is None:
             if compiled:
-                planned = _plan_arm_compiled(arm, grasp, seed, times, poses, twists, accs,
-                                             max_joint_step, posture_gain)
+                planned = _plan_arm_compiled(arm, grasp, seed, times, samples,
+                                             max_joint_step, posture_gain, max_condition)
             else:
                 planned = _plan_arm_python(arm, grasp, seed, times, poses, twists, accs,
-                                           max_joint_step, posture_gain)
+                                           max_joint_step, posture_gain, max_condition)
             if cache is not None:
                 cache.put(key, planned)
         Q, V, A = (x.copy() for x in planned)
         qs.append(Q)
         vs.append(V)
         as_.append(A)
-    return Reference(times, [pin.SE3(p) for p in poses], twists.copy(), accs.copy(),
-                     qs, vs, as_, starts)
+    poses = samples.poses() if compiled else [pin.SE3(p) for p in poses]
+    return Reference(times, poses, twists.copy(), accs.copy(), qs, vs, as_, starts)
 
 
 def _sample(trajectory: Trajectory, times: np.ndarray
@@ -183,7 +195,8 @@ def _jump_error(arm: Arm, t: float, jump: float) -> IKError:
 
 def _plan_arm_python(arm: Arm, grasp: pin.SE3, seed: np.ndarray, times: np.ndarray,
                      poses: list, twists: np.ndarray, accs: np.ndarray, max_joint_step: float,
-                     posture_gain: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     posture_gain: float, max_condition: float = MAX_CONDITION
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One arm's ``(q_d, v_d, a_d)``, shapes (N, nq), (N, nv), (N, nv), from ``seed``
     (the first IK start and the redundant arm's posture, shape (nq,)): the
     specification of ``_cascade.plan_arm``."""
@@ -205,12 +218,12 @@ def _plan_arm_python(arm: Arm, grasp: pin.SE3, seed: np.ndarray, times: np.ndarr
         J = arm.tool_jacobian(q)[rows]
         nu_tool = grasp.actInv(pin.Motion(twists[k])).vector
         a_tool = grasp.actInv(pin.Motion(accs[k])).vector
-        v = joint_rates(J, nu_tool[rows])
+        v = joint_rates(J, nu_tool[rows], max_condition)
         if redundant:
             N = np.eye(arm.nv) - np.linalg.pinv(J) @ J
             null_rate = N @ (-posture_gain * pin.difference(arm.model, seed, q))
             v = v + null_rate
-        a = joint_rates(J, (a_tool - arm.tool_drift(q, v))[rows])
+        a = joint_rates(J, (a_tool - arm.tool_drift(q, v))[rows], max_condition)
         if redundant:
             a = a + N @ (-posture_gain * v)
         Q[k], V[k], A[k] = q, v, a
@@ -219,25 +232,32 @@ def _plan_arm_python(arm: Arm, grasp: pin.SE3, seed: np.ndarray, times: np.ndarr
 
 
 def _plan_arm_compiled(arm: Arm, grasp: pin.SE3, seed: np.ndarray, times: np.ndarray,
-                       poses: list, twists: np.ndarray, accs: np.ndarray,
-                       max_joint_step: float, posture_gain: float
+                       samples: PathSamples, max_joint_step: float, posture_gain: float,
+                       max_condition: float = MAX_CONDITION
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_plan_arm_python` in one call of ``_cascade.plan_arm`` (src/ik.cpp)."""
+    """:func:`_plan_arm_python` in one call of ``_cascade.plan_arm`` (src/ik.cpp), on
+    the path's :class:`~masterhelper.motion.trajectories.PathSamples`.
+
+    Where the Python warm-starts each sample's IK from the previous solution, a
+    non-redundant arm here starts from its second-order extrapolation
+    ``q ⊕ (h q̇ + h²/2 q̈)`` (and from the previous solution if that fails): its
+    solution near there is unique, so the reference is the same to the IK
+    tolerance, in one Newton step per sample instead of two or three.
+    """
     n = len(times)
     Q, V, A = np.empty((n, arm.nq)), np.empty((n, arm.nv)), np.empty((n, arm.nv))
-    rotations = np.array([p.rotation for p in poses], dtype=float).reshape(n, 3, 3)
-    translations = np.array([p.translation for p in poses], dtype=float).reshape(n, 3)
     lower, upper = position_limits(arm.model)
     status, k, value = _cascade.plan_arm(
         arm.model, arm.tool_frame_id, np.asarray(arm.task_rows, dtype=np.int64),
-        np.ascontiguousarray(grasp.homogeneous), rotations, translations,
-        np.ascontiguousarray(twists), np.ascontiguousarray(accs), times,
+        np.ascontiguousarray(grasp.homogeneous), np.ascontiguousarray(samples.rotations),
+        np.ascontiguousarray(samples.translations), np.ascontiguousarray(samples.twists),
+        np.ascontiguousarray(samples.accelerations), times,
         np.ascontiguousarray(seed, dtype=float), lower, upper, TOL, MAX_ITER, DAMPING,
-        MAX_STEP, float(max_joint_step), float(posture_gain), MAX_CONDITION, Q, V, A)
+        MAX_STEP, float(max_joint_step), float(posture_gain), float(max_condition), Q, V, A)
     if status == _cascade.PLAN_NO_CONVERGENCE:
         # The Python solver from the same start fails the same way, and says why.
         guess = seed if k == 0 else Q[k - 1]
-        solve_ik(arm, poses[k] * grasp, guess, posture=seed, time=float(times[k]),
+        solve_ik(arm, samples.pose(k) * grasp, guess, posture=seed, time=float(times[k]),
                  start="the previous sample's solution" if k else "")
         raise IKError(arm.name, float(times[k]), float(value))
     if status == _cascade.PLAN_JUMP:

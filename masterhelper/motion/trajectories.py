@@ -24,6 +24,7 @@ import copy
 import math
 from abc import ABC
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -31,6 +32,7 @@ import pinocchio as pin
 
 from ..errors import InvalidValue
 from ..keys import Key
+from ..native import _cascade
 from ..registry import Registry
 from .timing import LinearTiming, MinimumJerkTiming, SineTiming, Timing
 
@@ -45,6 +47,31 @@ def register_trajectory(cls: type[Trajectory]) -> type[Trajectory]:
         DuplicateName: another type holds the name.
     """
     return TRAJECTORIES.register(cls)
+
+
+@dataclass
+class PathSamples:
+    """A trajectory sampled at many times, as arrays (:meth:`Trajectory.sample_many`).
+
+    Attributes:
+        rotations: World rotation of O at each sample, shape (N, 3, 3).
+        translations: World position of O, shape (N, 3) [m].
+        twists: Twist of O, shape (N, 6), in O (LOCAL), ``[linear; angular]`` [m/s, rad/s].
+        accelerations: Spatial acceleration of O, shape (N, 6), in O [m/s^2, rad/s^2].
+    """
+
+    rotations: np.ndarray
+    translations: np.ndarray
+    twists: np.ndarray
+    accelerations: np.ndarray
+
+    def pose(self, k: int) -> pin.SE3:
+        """World placement of O at sample k."""
+        return pin.SE3(self.rotations[k], self.translations[k])
+
+    def poses(self) -> list[pin.SE3]:
+        """Every sample's world placement of O, a list of N new pin.SE3."""
+        return _cascade.se3_list(self.rotations, self.translations)
 
 
 class Trajectory(ABC):
@@ -117,6 +144,24 @@ class Trajectory(ABC):
         s, ds, dds = self.timing.at(t)
         pose, d1, d2 = self.path(s)
         return pose, d1 * ds, d2 * (ds * ds) + d1 * dds
+
+    def sample_many(self, times: np.ndarray) -> PathSamples:
+        """:meth:`sample` at every time, as arrays (the planner's input).
+
+        This one calls :meth:`sample` per time; a subclass may override it with
+        batched arithmetic that agrees to round-off.
+
+        Args:
+            times: Shape (N,) [s].
+        """
+        times = np.asarray(times, dtype=float).reshape(-1)
+        n = len(times)
+        rotations, translations = np.empty((n, 3, 3)), np.empty((n, 3))
+        twists, accelerations = np.empty((n, 6)), np.empty((n, 6))
+        for k, t in enumerate(times):
+            pose, twists[k], accelerations[k] = self.sample(float(t))
+            rotations[k], translations[k] = pose.rotation, pose.translation
+        return PathSamples(rotations, translations, twists, accelerations)
 
     def retimed(self, timing: Timing) -> Trajectory:
         """The same path with another timing: a shallow copy whose ``timing`` is
@@ -222,6 +267,23 @@ class Sinusoid(Trajectory):
         acc = np.concatenate([R.T @ ddp, np.zeros(3)])
         return pin.SE3(R, p), twist, acc
 
+    def sample_many(self, times: np.ndarray) -> PathSamples:
+        """:meth:`sample`'s closed form at every time, batched (see :meth:`Trajectory.sample_many`)."""
+        if not self.native_timing():
+            return super().sample_many(times)
+        t = np.asarray(times, dtype=float).reshape(-1)
+        n = len(t)
+        phase = self.omega * (np.clip(t, 0.0, self.duration) - self.t0)
+        sin, cos = np.sin(phase), np.cos(phase)
+        R = self.center.rotation
+        moving = ((0.0 <= t) & (t <= self.duration))[:, None]
+        dp = self.amplitude * self.omega * cos[:, None] * moving
+        ddp = -self.amplitude * self.omega**2 * sin[:, None] * moving
+        zeros = np.zeros((n, 3))
+        return PathSamples(np.broadcast_to(R, (n, 3, 3)).copy(),
+                           self.center.translation + self.amplitude * sin[:, None],
+                           np.hstack([dp @ R, zeros]), np.hstack([ddp @ R, zeros]))
+
 
 @register_trajectory
 class MinimumJerk(Trajectory):
@@ -273,6 +335,26 @@ class MinimumJerk(Trajectory):
         dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2 * moving
         pose = self.start * pin.exp6(pin.Motion(s * self.xi))
         return pose, ds * self.xi, dds * self.xi
+
+    def sample_many(self, times: np.ndarray) -> PathSamples:
+        """:meth:`sample`'s closed form at every time, batched: the timing in numpy,
+        the geodesic's placements by Pinocchio's exp6 in one compiled call
+        (``_cascade.geodesic_poses``); see :meth:`Trajectory.sample_many`."""
+        if not self.native_timing():
+            return super().sample_many(times)
+        t = np.asarray(times, dtype=float).reshape(-1)
+        n, T = len(t), self.duration
+        tau = np.clip(t / T, 0.0, 1.0)
+        s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        moving = (0.0 <= t) & (t <= T)
+        ds = 30 * tau**2 * (1 - tau) ** 2 / T * moving
+        dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2 * moving
+        rotations, translations = np.empty((n, 3, 3)), np.empty((n, 3))
+        _cascade.geodesic_poses(np.ascontiguousarray(self.start.homogeneous),
+                                np.ascontiguousarray(self.xi, dtype=float),
+                                np.ascontiguousarray(s), rotations, translations)
+        return PathSamples(rotations, translations, ds[:, None] * self.xi,
+                           dds[:, None] * self.xi)
 
 
 def _monotone_sine(lo: float, hi: float) -> bool:
