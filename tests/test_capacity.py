@@ -189,11 +189,18 @@ def test_capacity_is_the_interval_from_the_lightest_mass():
         assert ev.check(float(m), range(n)) is None
 
 
+class _SharedEvaluator(cap.Evaluator):
+    """The evaluator with shared kinematics and flat steps, every step made."""
+
+    AFFINE = False
+
+
 class _PlainEvaluator(cap.Evaluator):
     """The evaluator as it was before sharing: a new TeamState per step, per-arm lists
-    for every allocator, torques read from the per-arm steps."""
+    for every allocator, torques read from the per-arm steps, every step made."""
 
     steps = 0
+    AFFINE = False
 
     def step(self, ctrl, k):
         _PlainEvaluator.steps += 1
@@ -214,6 +221,8 @@ def test_shared_kinematics_and_flat_steps_give_the_same_capacity(ur5_short, allo
                                                                  monkeypatch):
     sc, ref = ur5_short
     sample = cap.subsample(len(ref.times), 40)  # a lean search: the same for both
+    # Every step made on both sides (the affine table is test_capacity_affine.py's).
+    monkeypatch.setattr("masterhelper.app.capacity_search.Evaluator", _SharedEvaluator)
     fast = cap.capacity(sc, ref, allocator, tolerance=1e-2, sample=list(sample))
     monkeypatch.setattr("masterhelper.app.capacity_search.Evaluator", _PlainEvaluator)
     plain = cap.capacity(sc, ref, allocator, tolerance=1e-2, sample=list(sample))

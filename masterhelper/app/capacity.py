@@ -225,7 +225,11 @@ def write_margin_plot(path: Path, report: CapacityReport) -> Path:
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"{report.scenario}: torque margin min_j (limit - |tau|) / limit per arm, "
                  f"order {' > '.join(report.order)}", fontsize=10)
-    fig.tight_layout()
+    # Fixed margins [in] rather than tight_layout (a second full draw: about half
+    # the plot's time): room for the y labels, the titles and the x label.
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=0.7 / w, right=1.0 - 0.15 / w, bottom=0.5 / h,
+                        top=1.0 - 0.65 / h, hspace=0.32)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    fig.savefig(buf, format="png", dpi=110, pil_kwargs={"compress_level": 1})
     return write_bytes(path, buf.getvalue())

@@ -10,7 +10,11 @@ cold-starts), so the answer does not depend on the order instants are visited.
 A step's kinematics (:class:`~masterhelper.control.state.TeamState`) does not depend
 on the mass: it is made once per instant and shared by every mass. The compiled
 cascade is stepped on the reference's flat rows (no per-arm lists), and a step's
-torques are read as :attr:`Step.torques` (no per-arm objects).
+torques are read as :attr:`Step.torques` (no per-arm objects); the baselines skip
+their condition numbers, which nothing here reads. For a clip-and-split allocator
+whose torques are affine in the mass (``mass_linear``), the steps a mass surely
+carries are not made (:mod:`.capacity_affine`): only the others are, so every
+failure reported is a step's own and the answers are those of making every step.
 """
 
 from __future__ import annotations
@@ -23,12 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.allocator import make_controller
+from ..control.baselines import BaselineController
 from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InfeasibleAllocation, MasterHelperError
 from ..model.payload import Payload
 from ..model.team import Team
 from ..motion.planning import Reference
+from .capacity_affine import AffineTorques, usable
 from .scenario import Scenario
 
 #: Relative tolerance of the bisection on the mass: ``hi / lo - 1``.
@@ -115,8 +121,13 @@ class Evaluator:
             for the allocator and the checks alike (``retime``'s margin).
 
     Attributes:
-        evaluations: ``allocate`` calls made so far.
+        evaluations: ``allocate`` calls made so far (with the affine table's rows,
+            one ``unclipped`` call each).
     """
+
+    #: Skip the steps a mass surely carries for ``mass_linear`` allocators
+    #: (:mod:`.capacity_affine`); False makes every step.
+    AFFINE = True
 
     def __init__(self, scenario: Scenario, ref: Reference, allocator: str,
                  order: Sequence[str] | None = None, derate: float = 0.0):
@@ -137,10 +148,14 @@ class Evaluator:
         self.times = np.asarray(ref.times)
         self.evaluations = 0
         self.joints = [joint_names(a) for a in self.arms]
+        self._limits = [(a.name, a.limit_map, a.torque_limit, j)
+                        for a, j in zip(self.arms, self.joints)]
         # Per instant, in this order: the reference's state side by side (the compiled
         # cascade's input) and the kinematics (any other allocator's), made on first use.
         self._flat = ref.side_by_side(self.perm)
         self._states: dict[int, TeamState] = {}
+        self._affine: AffineTorques | None = None
+        self._affine_ctrl = None  # the allocator at the scenario's mass, filling it
 
     def team(self, mass: float) -> Team:
         """The team carrying the payload scaled to ``mass`` [kg] (inertia scaled with it)."""
@@ -149,8 +164,42 @@ class Evaluator:
         return Team(self.arms, scaled, self.grasps)
 
     def controller(self, mass: float):
-        """The allocator for the team at ``mass``, with the scenario's gains and options."""
-        return make_controller(self.team(mass), self.allocator, self.kp, self.kd, **self.options)
+        """The allocator for the team at ``mass``, with the scenario's gains and options
+        (a baseline's condition numbers off: nothing here reads them)."""
+        ctrl = make_controller(self.team(mass), self.allocator, self.kp, self.kd,
+                               **self.options)
+        if isinstance(ctrl, BaselineController):
+            ctrl.conditions = False
+        return ctrl
+
+    def _state(self, ctrl, k: int) -> tuple[TeamState, ReferenceSample]:
+        ref = self.ref
+        q = [ref.q[p][k] for p in self.perm]
+        v = [ref.v[p][k] for p in self.perm]
+        a = [ref.a[p][k] for p in self.perm]
+        state = self._states.get(k)
+        if state is None:  # the arms' kinematics: the same at every mass
+            state = self._states[k] = TeamState(ctrl.team, q, v)
+        return state, ReferenceSample(q, v, a)
+
+    def surely_carried(self, ctrl, mass: float, instants: Sequence[int]) -> np.ndarray | None:
+        """Which of ``instants`` ``mass`` surely carries without making their steps
+        (:mod:`.capacity_affine`), shape (len,) bool; None when ``ctrl`` is not
+        ``mass_linear`` (or :attr:`AFFINE` is off, or the limit maps' round-off could
+        matter): then every step must be made."""
+        if not (self.AFFINE and isinstance(ctrl, BaselineController) and ctrl.mass_linear
+                and usable(self.arms, LIMIT_TOL)):
+            return None
+        if self._affine is None:
+            self._affine = AffineTorques(self.arms, len(self.times), self.payload.mass,
+                                         UNMET_TOL)
+            self._affine_ctrl = self.controller(self.payload.mass)
+        table, idx = self._affine, np.asarray(instants, dtype=int)
+        for k in table.missing(idx):
+            self.evaluations += 1
+            tau0, J, _, F = self._affine_ctrl.unclipped(*self._state(self._affine_ctrl, int(k)))
+            table.fill(int(k), tau0, J, F)
+        return table.carried(mass, idx)
 
     def step(self, ctrl, k: int):
         """``allocate`` on reference instant k (state on the reference: feedback zero)."""
@@ -159,14 +208,7 @@ class Evaluator:
         if isinstance(ctrl, CompiledCascade):
             Q, V, A = self._flat
             return ctrl.compute(Q[k], V[k], Q[k], V[k], A[k])
-        ref = self.ref
-        q = [ref.q[p][k] for p in self.perm]
-        v = [ref.v[p][k] for p in self.perm]
-        a = [ref.a[p][k] for p in self.perm]
-        state = self._states.get(k)
-        if state is None:  # the arms' kinematics: the same at every mass
-            state = self._states[k] = TeamState(ctrl.team, q, v)
-        return ctrl.allocate(state, ReferenceSample(q, v, a))
+        return ctrl.allocate(*self._state(ctrl, k))
 
     def step_at(self, ctrl, q: Sequence[np.ndarray], v: Sequence[np.ndarray],
                 a: Sequence[np.ndarray]):
@@ -214,18 +256,17 @@ class Evaluator:
         # Step.torques and Step.unmet, not Step.arms: a compiled step builds its ArmSteps
         # (condition numbers included) on first access, which costs more than the step.
         torques, unmets = step.torques, step.unmet
-        for i, arm in enumerate(self.arms):
-            L = arm.limit_map
-            unmet = np.abs(L @ unmets[i]) if i < len(unmets) else np.zeros(arm.nv)
-            j = int(np.argmax(unmet))
-            if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
-                worst = Violation(k, t, arm.name, self.joints[i][j], "unmet", float(unmet[j]), s)
-            if arm.torque_limit is not None:
-                over = np.abs(L @ torques[i]) - limit_scale * arm.torque_limit
-                j = int(np.argmax(over))
+        for i, (name, L, lim, joints) in enumerate(self._limits):
+            if i < len(unmets):
+                unmet = np.abs(L @ unmets[i])
+                j = int(unmet.argmax())
+                if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
+                    worst = Violation(k, t, name, joints[j], "unmet", float(unmet[j]), s)
+            if lim is not None:
+                over = np.abs(L @ torques[i]) - limit_scale * lim
+                j = int(over.argmax())
                 if over[j] > LIMIT_TOL and (worst is None or over[j] > worst.amount):
-                    worst = Violation(k, t, arm.name, self.joints[i][j], "over limit",
-                                      float(over[j]), s)
+                    worst = Violation(k, t, name, joints[j], "over limit", float(over[j]), s)
         return worst
 
     def check(self, mass: float, instants: Sequence[int],
@@ -236,10 +277,13 @@ class Evaluator:
         Every step is history-free (:meth:`Allocator.reset` before it: no warm
         start from another instant), so the answer does not depend on the order."""
         seen = set(first)
-        return self._drive(self.controller(mass),
+        return self._drive(self.controller(mass), mass,
                            list(first) + [k for k in instants if k not in seen])
 
-    def _drive(self, ctrl, instants: Sequence[int]) -> Violation | None:
+    def _drive(self, ctrl, mass: float, instants: Sequence[int]) -> Violation | None:
+        sure = self.surely_carried(ctrl, mass, instants)
+        if sure is not None:
+            instants = [k for k, ok in zip(instants, sure) if not ok]
         for k in instants:
             try:
                 step = self.step(ctrl, k)
@@ -258,9 +302,12 @@ class Evaluator:
         (NaN for an arm without limits, or where the step failed; with
         ``stop_at_failure``, also after the first failure, where it stops)."""
         ctrl = self.controller(mass)
-        out = np.full((len(self.arms), len(self.times)), np.nan)
+        n = len(self.times)
+        out = np.full((len(self.arms), n), np.nan)
+        sure = self.surely_carried(ctrl, mass, range(n))
         first = None
-        for k in range(len(self.times)):
+        made = range(n) if sure is None else np.flatnonzero(~sure)
+        for k in made:
             if first is not None and stop_at_failure:
                 break
             try:
@@ -277,6 +324,10 @@ class Evaluator:
                     lim = arm.torque_limit
                     out[i, k] = float(np.min((lim - np.abs(arm.limit_map @ step.torques[i]))
                                              / lim))
+        if sure is not None:  # the carried steps not made, up to the first failure
+            end = first.k + 1 if first is not None and stop_at_failure else n
+            idx = np.flatnonzero(sure[:end])
+            out[:, idx] = self._affine.margins(mass, idx, len(self.arms))
         return first, out
 
     def tightest(self, mass: float, k: int) -> tuple[str | None, str | None]:

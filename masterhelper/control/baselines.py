@@ -34,7 +34,9 @@ References:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import ClassVar
 
 import numpy as np
 
@@ -53,7 +55,8 @@ ALPHA_SUM_TOL = 1e-9
 class BaselineController(Allocator):
     """Common part of the baselines: feedback, zero-payload torques, ``w_O``, clipping.
 
-    Subclasses implement :meth:`split`. After each :meth:`compute` the split is
+    Subclasses implement :meth:`split` (and set :attr:`LINEAR_SPLIT` when it is a
+    fixed matrix times ``w_O``). After each :meth:`compute` the split is
     kept for inspection in :attr:`last_wrenches` and :attr:`last_object_wrench`.
 
     Args:
@@ -62,6 +65,9 @@ class BaselineController(Allocator):
         kp: Position gains [1/s^2], a number or one per arm.
         kd: Velocity gains [1/s], a number or one per arm.
     """
+
+    #: The split is ``F = S w_O`` for a fixed matrix ``S`` (see :attr:`mass_linear`).
+    LINEAR_SPLIT: ClassVar[bool] = False
 
     def __init__(self, team: Team, kp: float | Sequence[float] = 100.0,
                  kd: float | Sequence[float] = 20.0, *, feedback: Feedback | None = None):
@@ -74,6 +80,10 @@ class BaselineController(Allocator):
         #: After :meth:`compute`: the object wrench ``w_O`` in O, task rows,
         #: shape (dim,) [N; N m].
         self.last_object_wrench = np.zeros(team.dim)
+        #: Compute each step's Jacobian condition numbers (``ArmStep.condition``, two
+        #: SVDs per step); False leaves them NaN, for callers that never read them
+        #: (``capacity``).
+        self.conditions = True
         self._object_M_tool = team.grasps[0].toActionMatrix()
         self._tool_R_object = team.grasps[0].rotation.T.copy()
 
@@ -113,13 +123,19 @@ class BaselineController(Allocator):
         """
         raise NotImplementedError
 
-    def allocate(self, state: TeamState, ref: ReferenceSample) -> Step:
-        """One control step (see :meth:`Allocator.allocate`). Nothing is handed on
-        (``wrench_missing`` and ``handed_on`` are zero); whatever an arm's limits
-        clip off is unmet.
+    def unclipped(self, state: TeamState, ref: ReferenceSample
+                  ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, np.ndarray]:
+        """The step's terms before any clip: ``tau_i = tau0_i + J_i^T f_i``.
 
-        Raises:
-            InfeasibleAllocation: (``"qp"`` only) the limits cannot supply ``w_O``.
+        Args:
+            state: The step's state.
+            ref: The step's reference.
+
+        Returns:
+            ``(tau0, J, w_O, F)``: per arm the zero-payload torque (nv_i,) [N m] and
+            the task rows of the LOCAL tool Jacobian (dim, nv_i); the object wrench
+            in O (dim,) [N; N m]; each arm's wrench on the object at its tool, in
+            T_i, shape (m, dim).
         """
         team = self.team
         a = self.feedback.accelerations(state, ref)
@@ -127,10 +143,31 @@ class BaselineController(Allocator):
                 for i, arm in enumerate(team.arms)]
         J = [state.task_jacobian(i) for i in range(team.m)]
         w_O = self.object_wrench(state, a[0])
-        F = self.split(w_O, tau0, J)
+        return tau0, J, w_O, self.split(w_O, tau0, J)
+
+    @property
+    def mass_linear(self) -> bool:
+        """Whether each arm's torque before its clip is ``tau0_i + J_i^T f_i`` with
+        ``F`` a fixed matrix times ``w_O`` (:attr:`LINEAR_SPLIT`), no squeeze and the
+        plain PD feedback: then, with the payload's inertia scaled with its mass,
+        ``J_i^T f_i`` is proportional to the mass and ``tau0_i`` does not depend on it."""
+        return (self.LINEAR_SPLIT and self.squeeze_set is None
+                and type(self.feedback) is Feedback)
+
+    def allocate(self, state: TeamState, ref: ReferenceSample) -> Step:
+        """One control step (see :meth:`Allocator.allocate`). Nothing is handed on
+        (``wrench_missing`` and ``handed_on`` are zero); whatever an arm's limits
+        clip off is unmet. Each ``ArmStep.condition`` is NaN unless
+        :attr:`conditions` is True.
+
+        Raises:
+            InfeasibleAllocation: (``"qp"`` only) the limits cannot supply ``w_O``.
+        """
+        tau0, J, w_O, F = self.unclipped(state, ref)
         self.last_object_wrench = w_O
         self.last_wrenches = F
-        conditions = [state.task_condition(i) for i in range(team.m)]
+        conditions = ([state.task_condition(i) for i in range(self.team.m)]
+                      if self.conditions else [math.nan] * self.team.m)
         return self.apply_squeeze(
             J, lambda extra: self.clip_split(tau0, J, F, extra, conditions), state=state)
 
@@ -178,6 +215,7 @@ class PseudoInverseController(BaselineController):
     """
 
     name = "pseudo-inverse"
+    LINEAR_SPLIT = True
     summary = "object wrench split by the grasp map's Moore-Penrose inverse, then clipped"
 
     def __init__(self, team: Team, kp: float | Sequence[float] = 100.0,
@@ -217,6 +255,7 @@ class ErhartHircheController(BaselineController):
     """
 
     name = "erhart-hirche"
+    LINEAR_SPLIT = True
     summary = "internal-force-free split with load shares alpha (Erhart & Hirche 2015)"
     OPTIONS = {"alpha": Option(None, "load shares per arm, >= 0, summing to 1 "
                                "(default: equal shares)")}

@@ -43,11 +43,14 @@ def polish(H: np.ndarray, g: np.ndarray, A: np.ndarray | None, b: np.ndarray | N
         act = upper | lower
         blocks.append(C[act])
         rhs.append(np.where(upper[act], u[act], l[act]))
-    E = np.vstack(blocks) if blocks else np.zeros((0, n))
+    E = np.concatenate(blocks) if blocks else np.zeros((0, n))
     k = E.shape[0]
     if check and k > n:
         return None  # more equalities than unknowns: a degenerate active set
-    K = np.block([[H, E.T], [E, np.zeros((k, k))]])
+    K = np.zeros((n + k, n + k))  # [[H, E^T], [E, 0]]
+    K[:n, :n] = H
+    K[:n, n:] = E.T
+    K[n:, :n] = E
     r = np.concatenate(rhs)
     try:
         sol = np.linalg.solve(K, r)
@@ -58,14 +61,14 @@ def polish(H: np.ndarray, g: np.ndarray, A: np.ndarray | None, b: np.ndarray | N
     x = sol[:n]
     if not check:
         return x
-    if not np.all(np.isfinite(sol)) or np.abs(K @ sol - r).max() > tol:
+    if not np.isfinite(sol).all() or np.abs(K @ sol - r).max() > tol:
         return None
     if act.any():
         Cx = C @ x
-        if np.any(Cx > u + tol) or np.any(Cx < l - tol):
+        if (Cx > u + tol).any() or (Cx < l - tol).any():
             return None
         z = sol[n + (0 if A is None else A.shape[0]):]
         side = upper[act]
-        if np.any(z[side] < -tol) or np.any(z[~side] > tol):
+        if (z[side] < -tol).any() or (z[~side] > tol).any():
             return None
     return x
