@@ -1,6 +1,8 @@
-"""Capacity without the steps a mass surely carries (``app/capacity_affine.py``).
+"""Capacity without the steps a mass surely carries (``app/capacity_affine.py``), and
+a baseline's payload-free step terms shared across masses.
 
-Unit tier: every instant the affine table calls surely carried is carried by the
+Unit tier: a baseline step (the QP's included) given another mass's
+``StepTerms`` is the step made from scratch, bit for bit; every instant the affine table calls surely carried is carried by the
 step itself, at masses on both sides of the capacity, and the table calls some
 instants uncertain there (so the check is not vacuous). Behaviour tier: the
 capacity command gives the same ``capacity.json`` (timing and the command line
@@ -19,6 +21,8 @@ from masterhelper.app import capacity as cap
 from masterhelper.app.runner import reference_for
 from masterhelper.app.scenario import load
 from masterhelper.cli import main
+from masterhelper.control.state import ReferenceSample, TeamState
+from masterhelper.errors import InfeasibleAllocation
 
 SHORT = {"simulation.duration": 0.3}
 LINEAR = ["pseudo-inverse", "erhart-hirche"]
@@ -79,3 +83,26 @@ def test_capacity_json_is_the_same_with_every_step(tmp_path, monkeypatch):
     for d in (fast, plain):
         d["provenance"].pop("command")  # names the --out folder
     assert fast == plain
+
+
+@pytest.mark.parametrize("allocator", ["qp", "pseudo-inverse"])
+def test_step_terms_of_another_mass_give_the_same_step(ur5_short, allocator):
+    sc, ref = ur5_short
+    ev = cap.Evaluator(sc, ref, allocator)
+    light, heavy = ev.controller(5.0), ev.controller(70.0)
+    compared = 0
+    for k in range(0, len(ref.times), 25):
+        q, v, a = ([x[k] for x in arrays] for arrays in (ref.q, ref.v, ref.a))
+        state, sample = TeamState(light.team, q, v), ReferenceSample(q, v, a)
+        terms = light.step_terms(state, sample)
+        try:
+            heavy.reset()
+            plain = heavy.allocate(state, sample)
+            heavy.reset()
+            shared = heavy.allocate(state, sample, terms)
+        except InfeasibleAllocation:
+            continue
+        for x, y in zip(plain.torques + plain.unmet, shared.torques + shared.unmet):
+            np.testing.assert_array_equal(x, y)
+        compared += 1
+    assert compared >= 5

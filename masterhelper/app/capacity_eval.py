@@ -10,8 +10,11 @@ cold-starts), so the answer does not depend on the order instants are visited.
 A step's kinematics (:class:`~masterhelper.control.state.TeamState`) does not depend
 on the mass: it is made once per instant and shared by every mass. The compiled
 cascade is stepped on the reference's flat rows (no per-arm lists), and a step's
-torques are read as :attr:`Step.torques` (no per-arm objects); the baselines skip
-their condition numbers, which nothing here reads. For a clip-and-split allocator
+torques are read as :attr:`Step.torques` (no per-arm objects); a baseline's terms
+that do not depend on the payload (:class:`~masterhelper.control.baselines.StepTerms`:
+feedback, zero-payload torques, Jacobians, the object's motion, the QP's matrices)
+are made once per instant and shared by every mass, and the baselines skip their
+condition numbers, which nothing here reads. For a clip-and-split allocator
 whose torques are affine in the mass (``mass_linear``), the steps a mass surely
 carries are not made (:mod:`.capacity_affine`): only the others are, so every
 failure reported is a step's own and the answers are those of making every step.
@@ -27,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.allocator import make_controller
-from ..control.baselines import BaselineController
+from ..control.baselines import BaselineController, StepTerms
 from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InfeasibleAllocation, MasterHelperError
@@ -154,6 +157,7 @@ class Evaluator:
         # cascade's input) and the kinematics (any other allocator's), made on first use.
         self._flat = ref.side_by_side(self.perm)
         self._states: dict[int, TeamState] = {}
+        self._terms: dict[int, StepTerms] = {}  # a baseline's payload-free terms
         self._affine: AffineTorques | None = None
         self._affine_ctrl = None  # the allocator at the scenario's mass, filling it
 
@@ -197,7 +201,10 @@ class Evaluator:
         table, idx = self._affine, np.asarray(instants, dtype=int)
         for k in table.missing(idx):
             self.evaluations += 1
-            tau0, J, _, F = self._affine_ctrl.unclipped(*self._state(self._affine_ctrl, int(k)))
+            ctrl0, k = self._affine_ctrl, int(k)
+            state, sample = self._state(ctrl0, k)
+            tau0, J, _, F = ctrl0.unclipped(state, sample,
+                                            self._step_terms(ctrl0, k, state, sample))
             table.fill(int(k), tau0, J, F)
         return table.carried(mass, idx)
 
@@ -208,7 +215,18 @@ class Evaluator:
         if isinstance(ctrl, CompiledCascade):
             Q, V, A = self._flat
             return ctrl.compute(Q[k], V[k], Q[k], V[k], A[k])
-        return ctrl.allocate(*self._state(ctrl, k))
+        state, sample = self._state(ctrl, k)
+        if isinstance(ctrl, BaselineController):
+            return ctrl.allocate(state, sample, self._step_terms(ctrl, k, state, sample))
+        return ctrl.allocate(state, sample)
+
+    def _step_terms(self, ctrl: BaselineController, k: int, state: TeamState,
+                    sample: ReferenceSample) -> StepTerms:
+        """Instant k's payload-free terms: the same for every mass of this evaluator."""
+        terms = self._terms.get(k)
+        if terms is None:
+            terms = self._terms[k] = ctrl.step_terms(state, sample)
+        return terms
 
     def step_at(self, ctrl, q: Sequence[np.ndarray], v: Sequence[np.ndarray],
                 a: Sequence[np.ndarray]):

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -50,6 +51,27 @@ from .step import ArmStep, Step, condition_number
 
 #: Tolerance on ``sum(alpha) = 1`` for the Erhart–Hirche shares.
 ALPHA_SUM_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class StepTerms:
+    """A baseline step's terms that do not depend on the payload: the same for every
+    payload of allocators with the same arms, grasps, gains and options, at the same
+    state and reference (:meth:`BaselineController.step_terms`).
+
+    Attributes:
+        tau0: Per arm, zero-payload computed torque, shape (nv_i,) [N m].
+        J: Per arm, task rows of the LOCAL tool Jacobian, shape (dim, nv_i).
+        motion: The object's twist and acceleration in O (6,), gravity in O (3,)
+            (:meth:`BaselineController.object_motion`).
+        split: What the split computes from ``tau0`` and ``J`` alone
+            (:meth:`BaselineController.split_terms`), or None.
+    """
+
+    tau0: list[np.ndarray]
+    J: list[np.ndarray]
+    motion: tuple[np.ndarray, np.ndarray, np.ndarray]
+    split: object = None
 
 
 class BaselineController(Allocator):
@@ -98,6 +120,12 @@ class BaselineController(Allocator):
         Returns:
             ``w_O`` in O, task rows, ``[force; torque]``, shape (dim,) [N; N m].
         """
+        return self.payload_wrench(self.object_motion(state, a))
+
+    def object_motion(self, state: TeamState, a: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The object's twist and spatial acceleration in O (6,) and gravity in O (3,)
+        when it follows the master (:meth:`object_wrench`'s arguments; no payload in it)."""
         team = self.team
         J = state.tool_jacobian(0)
         tool_acc = J @ a + state.tool_drift(0)
@@ -106,30 +134,49 @@ class BaselineController(Allocator):
         twist = self._object_M_tool @ (J @ state.v[0])
         # W M O = W M T_1 * (oMg_1)^-1, so R_WO = R_WT R_og^T.
         R_WO = state.tool_placement(0).rotation @ self._tool_R_object
-        wrench = team.payload.required_wrench(twist, acc, R_WO.T @ team.gravity)
-        return wrench[team.rows]
+        return twist, acc, R_WO.T @ team.gravity
+
+    def payload_wrench(self, motion: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+        """``w_O`` (task rows, shape (dim,)) from :meth:`object_motion`'s output."""
+        return self.team.payload.required_wrench(*motion)[self.team.rows]
 
     def split(self, w_O: np.ndarray, tau0: list[np.ndarray],
-              J: list[np.ndarray]) -> np.ndarray:
+              J: list[np.ndarray], terms=None) -> np.ndarray:
         """Per-arm tool wrenches meeting ``G F = w_O``.
 
         Args:
             w_O: Object wrench in O, task rows, shape (dim,) [N; N m].
             tau0: Per arm, zero-payload computed torque, shape (nv_i,) [N m].
             J: Per arm, task rows of the LOCAL tool Jacobian, shape (dim, nv_i).
+            terms: :meth:`split_terms` of ``tau0`` and ``J``, if already known.
 
         Returns:
             Each arm's wrench on the object at its tool, in T_i, shape (m, dim).
         """
         raise NotImplementedError
 
-    def unclipped(self, state: TeamState, ref: ReferenceSample
+    def step_terms(self, state: TeamState, ref: ReferenceSample) -> StepTerms:
+        """The step's terms that do not depend on the payload (:class:`StepTerms`)."""
+        team = self.team
+        a = self.feedback.accelerations(state, ref)
+        tau0 = [arm.inverse_dynamics(state.q[i], state.v[i], a[i])
+                for i, arm in enumerate(team.arms)]
+        J = [state.task_jacobian(i) for i in range(team.m)]
+        return StepTerms(tau0, J, self.object_motion(state, a[0]), self.split_terms(tau0, J))
+
+    def split_terms(self, tau0: list[np.ndarray], J: list[np.ndarray]):
+        """What :meth:`split` computes from ``tau0`` and ``J`` alone (None here)."""
+        return None
+
+    def unclipped(self, state: TeamState, ref: ReferenceSample, terms: StepTerms | None = None
                   ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, np.ndarray]:
         """The step's terms before any clip: ``tau_i = tau0_i + J_i^T f_i``.
 
         Args:
             state: The step's state.
             ref: The step's reference.
+            terms: This step's :meth:`step_terms`, if already known (from an allocator
+                with the same arms, grasps, gains and options, at any payload).
 
         Returns:
             ``(tau0, J, w_O, F)``: per arm the zero-payload torque (nv_i,) [N m] and
@@ -137,13 +184,11 @@ class BaselineController(Allocator):
             in O (dim,) [N; N m]; each arm's wrench on the object at its tool, in
             T_i, shape (m, dim).
         """
-        team = self.team
-        a = self.feedback.accelerations(state, ref)
-        tau0 = [arm.inverse_dynamics(state.q[i], state.v[i], a[i])
-                for i, arm in enumerate(team.arms)]
-        J = [state.task_jacobian(i) for i in range(team.m)]
-        w_O = self.object_wrench(state, a[0])
-        return tau0, J, w_O, self.split(w_O, tau0, J)
+        if terms is None:
+            terms = self.step_terms(state, ref)
+        tau0, J = terms.tau0, terms.J
+        w_O = self.payload_wrench(terms.motion)
+        return tau0, J, w_O, self.split(w_O, tau0, J, terms.split)
 
     @property
     def mass_linear(self) -> bool:
@@ -154,16 +199,17 @@ class BaselineController(Allocator):
         return (self.LINEAR_SPLIT and self.squeeze_set is None
                 and type(self.feedback) is Feedback)
 
-    def allocate(self, state: TeamState, ref: ReferenceSample) -> Step:
+    def allocate(self, state: TeamState, ref: ReferenceSample,
+                 terms: StepTerms | None = None) -> Step:
         """One control step (see :meth:`Allocator.allocate`). Nothing is handed on
         (``wrench_missing`` and ``handed_on`` are zero); whatever an arm's limits
         clip off is unmet. Each ``ArmStep.condition`` is NaN unless
-        :attr:`conditions` is True.
+        :attr:`conditions` is True. ``terms``: as :meth:`unclipped`'s.
 
         Raises:
             InfeasibleAllocation: (``"qp"`` only) the limits cannot supply ``w_O``.
         """
-        tau0, J, w_O, F = self.unclipped(state, ref)
+        tau0, J, w_O, F = self.unclipped(state, ref, terms)
         self.last_object_wrench = w_O
         self.last_wrenches = F
         conditions = ([state.task_condition(i) for i in range(self.team.m)]
@@ -223,7 +269,7 @@ class PseudoInverseController(BaselineController):
         super().__init__(team, kp, kd, feedback=feedback)
         self.G_pinv = np.linalg.pinv(self.G)
 
-    def split(self, w_O, tau0, J):
+    def split(self, w_O, tau0, J, terms=None):
         return (self.G_pinv @ w_O).reshape(self.team.m, self.team.dim)
 
 
@@ -269,7 +315,7 @@ class ErhartHircheController(BaselineController):
         self.G_sharp = np.vstack([
             a * np.linalg.inv(dual) for a, dual in zip(self.alpha, team.grasp_duals)])
 
-    def split(self, w_O, tau0, J):
+    def split(self, w_O, tau0, J, terms=None):
         return (self.G_sharp @ w_O).reshape(self.team.m, self.team.dim)
 
 

@@ -179,8 +179,17 @@ class QPController(BaselineController):
             self._l[r] = -lim - base
             self._u[r] = lim - base
 
-    def split(self, w_O, tau0, J):
+    def split_terms(self, tau0, J):
+        """The main QP's ``H, g, C, l, u`` (copies; see :meth:`_torque_terms`)."""
         self._torque_terms(tau0, J)
+        return self._H.copy(), self._g.copy(), self._C.copy(), self._l.copy(), self._u.copy()
+
+    def split(self, w_O, tau0, J, terms=None):
+        if terms is None:
+            self._torque_terms(tau0, J)
+        else:  # the same numbers, computed once for this state and reference
+            for buf, val in zip((self._H, self._g, self._C, self._l, self._u), terms):
+                buf[...] = val
         # Solve for F / scale: the solver's absolute accuracy becomes a relative one.
         scale = max(1.0, float(np.abs(w_O).max()), max(float(np.abs(t).max()) for t in tau0))
         b, g = w_O / scale, self._g / scale
