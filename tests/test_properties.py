@@ -3,7 +3,8 @@ damped inverse on random (rank-deficient, near-singular) Jacobians; and the
 singular UR5 poses (wrist q5 = 0, elbow q3 = 0), exact and near.
 
 Hypothesis profiles, chosen with ``MASTERHELPER_HYPOTHESIS`` (default ``ci``):
-``dev`` 100 examples per property, ``ci`` 1000, ``thorough`` 10000. They are
+``dev`` 100 examples per property, ``ci`` 300 (``make test``: about 20 ms an
+example, so 1000 took a sixth of the suite's time), ``thorough`` 10000. They are
 registered under ``masterhelper-`` names and applied only to this module's
 tests, so the rest of the suite (and Hypothesis's own ``ci`` profile) is untouched.
 """
@@ -29,7 +30,7 @@ from masterhelper.model.team import Team
 
 ROOT = Path(__file__).resolve().parent.parent
 
-for _name, _n in (("dev", 100), ("ci", 1000), ("thorough", 10000)):
+for _name, _n in (("dev", 100), ("ci", 300), ("thorough", 10000)):
     settings.register_profile(f"masterhelper-{_name}", max_examples=_n, deadline=None,
                               suppress_health_check=[HealthCheck.too_slow])
 PROFILE = settings.get_profile(
