@@ -1,4 +1,4 @@
-"""The README's robustness table: the plant is not the model (issue: model error).
+"""The README's robustness table: the plant is not the model.
 
 For the paper case and ``ur5_pair_box``, each plant perturbation (payload mass
 x0.8 and x1.2, a 2 cm centre-of-mass offset, joint friction, measurement noise,

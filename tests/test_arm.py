@@ -84,7 +84,7 @@ def test_absolute_limit_map_is_paper_coordinates():
 def test_unknown_frame_suggests_close_match():
     with pytest.raises(FrameNotFound) as exc:
         Arm.from_robot_data("ur5", tool_frame="tool_0", name="left", with_visuals=False)
-    # The close match first, then the frames at the end of the chain (issue #18).
+    # The close match first, then the frames at the end of the chain.
     assert str(exc.value).startswith("frame 'tool_0' not found in arm 'left'; did you mean "
                                      "'tool0'?; frames at the end of the arm's chain: ")
     assert exc.value.name == "tool_0" and "tool0" in exc.value.available

@@ -1,4 +1,4 @@
-"""The bad-input catalogue of issue #18 (limits, waypoints, the verdict's keys, output
+"""The bad-input catalogue of motion limits, waypoints, the verdict's keys, output
 folders): each case ends with exit code 2, one line on stderr naming the field and the
 bad value, no traceback, and nothing written.
 

@@ -1,4 +1,4 @@
-"""Bad input to ``retime`` and ``trajectory.timing`` (issue #18): exit code 2, one line
+"""Bad input to ``retime`` and ``trajectory.timing``: exit code 2, one line
 on stderr naming the field and the bad value, no traceback, nothing written.
 
 Each case runs in-process through :func:`masterhelper.cli.main` on a bundled scenario

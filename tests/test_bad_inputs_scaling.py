@@ -1,4 +1,4 @@
-"""The bad-input catalogue of ``control.time_scaling`` (issue #18): each case ends with
+"""The bad-input catalogue of ``control.time_scaling``: each case ends with
 exit code 2, one line on stderr naming the field and the bad value, no traceback, and
 nothing written (as tests/test_bad_inputs_limits.py, in-process through ``main``)."""
 

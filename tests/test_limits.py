@@ -1,5 +1,5 @@
 """Joint velocity and position limits: parsed like torque_limit, checked on motions, and
-reported by `check` on the planned reference (issue #18, item 1)."""
+reported by `check` on the planned reference."""
 
 from __future__ import annotations
 

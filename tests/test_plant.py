@@ -1,5 +1,5 @@
 """The plant is not the model: [plant] perturbations, friction, noise and delay,
-and the robust (sliding) and adaptive variants of the cascade (issue: model error).
+and the robust (sliding) and adaptive variants of the cascade (the plant is not the model).
 
 Tier 1: the default plant is today's closed chain bit for bit; each key changes
 the plant and not the controller's model. Tier 3: friction and noise act as

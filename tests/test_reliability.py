@@ -84,7 +84,7 @@ def test_same_scenario_gives_byte_identical_summaries(tmp_path):
                      "--quiet"]) == 0
         text = (out / "summary.json").read_text()
         text = re.sub(r'"wall_time_s": [0-9.e+-]+', '"wall_time_s": X', text)
-        # The recorded command line names its own --out (provenance, issue #18).
+        # The recorded command line names its own --out (provenance).
         texts.append(text.replace(str(out), "OUT"))
     assert texts[0] == texts[1]
     assert '"wall_time_s": X' in texts[0]
@@ -94,7 +94,7 @@ def test_rerun_replaces_the_folder_whole(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     (out / "stale.txt").write_text("from an older run")
-    # A folder that holds results is refused (issue #18) unless --overwrite ...
+    # A folder that holds results is refused unless --overwrite ...
     argv = ["run", "paper_planar", "--out", str(out), "--no-replay", "--no-plots",
             "--quiet", "--set", "simulation.duration=0.05"]
     assert main(argv) == 2 and os.listdir(out) == ["stale.txt"]

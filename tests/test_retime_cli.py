@@ -96,7 +96,7 @@ def test_velocity_limit_reported_then_removed(capsys):
 
 def test_capacity_names_the_velocity_limit_as_limiting(tmp_path, capsys):
     """At a timing whose reference crosses a velocity limit, capacity says that is what
-    limits every allocator at any mass (issue #18: limits wherever a motion is chosen)."""
+    limits every allocator at any mass."""
     code = main(["capacity", "ur5_pair_box", "--set", "trajectory.duration=0.2",
                  "--allocator", "pseudo-inverse", "--out", str(tmp_path / "cap")])
     assert code == 0

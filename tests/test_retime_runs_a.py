@@ -1,4 +1,4 @@
-"""Acceptance of ``retime`` (issue #18) on ur5_pair_box and the paper's planar pair:
+"""Acceptance of ``retime`` on ur5_pair_box and the paper's planar pair:
 for every allocator, the simulated run at its fastest timing completes with nothing
 unmet (<= 1e-6 N m) and no torque, velocity or position limit exceeded, and the
 same timing 3 % faster fails on its planned reference; where the load is beyond the
@@ -33,8 +33,8 @@ def test_ur5_pair_box_runs_at_its_fastest_timings(ur5_pair_box):
 
 
 def test_ur5_pair_box_master_helper_and_qp(ur5_pair_box):
-    """12 kg: master-helper's fastest is below 0.55 s (uniform scaling's reach,
-    issue #18) and the QP's is shorter than master-helper's."""
+    """12 kg: master-helper's fastest is below 0.55 s (uniform scaling's
+    reach) and the QP's is shorter than master-helper's."""
     mh, qp = ur5_pair_box["master-helper"][2], ur5_pair_box["qp"][2]
     assert mh.duration_s < 0.55
     assert qp.duration_s < mh.duration_s

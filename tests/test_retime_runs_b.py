@@ -1,4 +1,4 @@
-"""Acceptance of ``retime`` (issue #18) on panda_pair: for every allocator, the
+"""Acceptance of ``retime`` on panda_pair: for every allocator, the
 simulated run at its fastest timing completes with nothing unmet and no limit
 exceeded, and the same timing 3 % faster fails on its planned reference; the load
 beyond the team's static capacity is reported, not run.

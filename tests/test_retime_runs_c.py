@@ -1,4 +1,4 @@
-"""Acceptance of ``retime`` (issue #18) on ur5_ring, as test_retime_runs_b.py does on
+"""Acceptance of ``retime`` on ur5_ring, as test_retime_runs_b.py does on
 panda_pair. The ring's cascade holds its 24 kg at rest with only 1.2 % to spare, so
 retime lowers its 1 % margin (:func:`masterhelper.app.retime.margins_to_try`) and
 says so; the run at that timing is still followed.

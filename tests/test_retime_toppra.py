@@ -1,4 +1,4 @@
-"""``retime`` against toppra's own TOPP-RA on one arm (issue #18's acceptance).
+"""``retime`` against toppra's own TOPP-RA on one arm.
 
 A single UR5 (m = 1, the left arm of ur5_pair_box, base at the world origin) carries
 a 5 kg box alone along ur5_pair_box's min-jerk path. toppra times the same joint path

@@ -1,4 +1,4 @@
-"""ROS 2 (issue #20): the controller node and the simulated team, over real topics.
+"""ROS 2: the controller node and the simulated team, over real topics.
 
 The session tests (topics, joint matching, start check, watchdog) run without
 ROS. The loop tests start ``masterhelper ros2-sim`` and ``masterhelper ros2``

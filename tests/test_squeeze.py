@@ -226,7 +226,7 @@ def test_compiled_cascade_takes_the_squeeze_as_the_reference():
 
 # ------------------------------------------------------------ on soft welds
 MUJOCO = {"plant.engine": "mujoco", "simulation.duration": 0.3}
-#: The issue's sensor noise: 0.5 N / 0.05 N m on the F/T, 0.05 mm / 0.5 mrad on the pose.
+#: A realistic sensor noise: 0.5 N / 0.05 N m on the F/T, 0.05 mm / 0.5 mrad on the pose.
 FT = {"sensors.wrist_ft": {"sigma_force": 0.5, "sigma_torque": 0.05}}
 POSE = {"sensors.object_pose": {"sigma_position": 5e-5, "sigma_orientation": 5e-4}}
 

@@ -1,4 +1,4 @@
-"""Online time scaling (control.time_scaling = "online", issue #18 item 4) and the warning
+"""Online time scaling (control.time_scaling = "online") and the warning
 before a run (item 5).
 
 Tiers: the scaler against closed forms on a team-free feasibility (a box of s̈ and ṡ²,

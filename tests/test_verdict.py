@@ -1,6 +1,6 @@
-"""Runs that say whether they were followed, and what produced them (issue #18, item 6).
+"""Runs that say whether they were followed, and what produced them.
 
-The Panda case of the issue: two Pandas carrying 5 kg over a 0.2 s move (the bundled
+The Panda case: two Pandas carrying 5 kg over a 0.2 s move (the bundled
 panda_pair with ``--set payload.mass=5 --set trajectory.duration=0.2``).
 """
 
