@@ -1,5 +1,5 @@
 """The bad-input catalogue of motion limits, waypoints, the verdict's keys, output
-folders): each case ends with exit code 2, one line on stderr naming the field and the
+folders: each case ends with exit code 2, one line on stderr naming the field and the
 bad value, no traceback, and nothing written.
 
 Each case is a bundled scenario with textual edits, run in-process as
