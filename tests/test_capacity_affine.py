@@ -2,12 +2,13 @@
 a baseline's payload-free step terms shared across masses.
 
 Unit tier: a baseline step (the QP's included) given another mass's
-``StepTerms`` is the step made from scratch, bit for bit; every instant the affine table calls surely carried is carried by the
-step itself, at masses on both sides of the capacity, and the table calls some
-instants uncertain there (so the check is not vacuous). Behaviour tier: the
-capacity command gives the same ``capacity.json`` (timing and the command line
-aside) with the table as with every step made, and the same capacities,
-failures and margins (to round-off) as the plain evaluator.
+``StepTerms`` is the step made from scratch, bit for bit; every instant the
+affine table calls surely carried is carried by the step itself, at masses on
+both sides of the capacity, and the table calls some instants uncertain there
+(so the check is not vacuous). Behaviour tier: the capacity command gives the
+same ``capacity.json`` (the command line aside) with the table as with every
+step made, and the same capacities, failures and margins (to round-off) as the
+plain evaluator.
 """
 
 from __future__ import annotations
