@@ -189,10 +189,10 @@ class Evaluator:
     def surely_carried(self, ctrl, mass: float, instants: Sequence[int]) -> np.ndarray | None:
         """Which of ``instants`` ``mass`` surely carries without making their steps
         (:mod:`.capacity_affine`), shape (len,) bool; None when ``ctrl`` is not
-        ``mass_linear`` (or :attr:`AFFINE` is off, or the limit maps' round-off could
-        matter): then every step must be made."""
+        ``mass_linear`` (or :attr:`AFFINE` is off, the scenario's mass is 0, or the
+        limit maps' round-off could matter): then every step must be made."""
         if not (self.AFFINE and isinstance(ctrl, BaselineController) and ctrl.mass_linear
-                and usable(self.arms, LIMIT_TOL)):
+                and self.payload.mass > 0 and usable(self.arms, LIMIT_TOL)):
             return None
         if self._affine is None:
             self._affine = AffineTorques(self.arms, len(self.times), self.payload.mass,
@@ -205,11 +205,14 @@ class Evaluator:
             state, sample = self._state(ctrl0, k)
             tau0, J, _, F = ctrl0.unclipped(state, sample,
                                             self._step_terms(ctrl0, k, state, sample))
-            table.fill(int(k), tau0, J, F)
+            table.fill(k, tau0, J, F)
         return table.carried(mass, idx)
 
     def step(self, ctrl, k: int):
-        """``allocate`` on reference instant k (state on the reference: feedback zero)."""
+        """``allocate`` on reference instant k (state on the reference: feedback zero).
+
+        ``ctrl`` comes from :meth:`controller` (any mass): a baseline's payload-free
+        terms at instant k are made once and shared by all of them."""
         self.evaluations += 1
         ctrl.reset()
         if isinstance(ctrl, CompiledCascade):
@@ -324,7 +327,7 @@ class Evaluator:
         out = np.full((len(self.arms), n), np.nan)
         sure = self.surely_carried(ctrl, mass, range(n))
         first = None
-        made = range(n) if sure is None else np.flatnonzero(~sure)
+        made = range(n) if sure is None else np.flatnonzero(~sure).tolist()
         for k in made:
             if first is not None and stop_at_failure:
                 break
