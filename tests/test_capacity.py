@@ -230,3 +230,26 @@ def test_shared_kinematics_and_flat_steps_give_the_same_capacity(ur5_short, allo
     assert fast.max_payload_kg == plain.max_payload_kg and fast.evaluations == plain.evaluations
     assert fast.limiting == plain.limiting
     np.testing.assert_array_equal(fast.margins, plain.margins)
+
+
+def test_a_qp_step_after_reset_does_not_depend_on_the_steps_before():
+    """Capacity's steps are history-free: after ``reset`` the QP allocator's step equals
+    a fresh controller's. This sequence, from a capacity search near the QP's capacity
+    on ur5_pair_box, changed instant 136's torques by 80 N m (and made it fail) while
+    ``reset`` re-initialised the old PROX-QP object, which kept its previous result
+    and proximal parameters."""
+    from masterhelper.app.capacity_eval import Evaluator
+
+    sc = load("ur5_pair_box")
+    ev = Evaluator(sc, reference_for(sc), "qp")
+    mass = 80.12720860462008
+    fresh = ev.step(ev.controller(mass), 136)
+    ctrl = ev.controller(mass)
+    for k in (75, 60, 24, 45, 1899, 1854, 1613, 1312, 0, 15, 30, 45):
+        try:
+            ev.step(ctrl, k)
+        except Exception:  # an infeasible step is history too
+            pass
+    after = ev.step(ctrl, 136)
+    for a, b in zip(after.torques, fresh.torques):
+        np.testing.assert_array_equal(a, b)

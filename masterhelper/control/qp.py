@@ -197,10 +197,14 @@ class QPController(BaselineController):
         C = self._C if self.n_in else None
         if not self.n_in:
             l = u = None
-        qp = self.qp
         if self._initialized:
+            qp = self.qp
             qp.update(H=self._H, g=g, b=b, C=C, l=l, u=u)
         else:
+            # A new solver object: ``init`` on the old one keeps its previous result
+            # (the warm start) and proximal parameters, so the step would depend on
+            # the steps before it.
+            qp = self.qp = self._new_qp(self.n, self.team.dim, self.n_in, self.accuracy)
             qp.init(self._H, g, self.G, b, C, l, u)
             self._initialized = True
         qp.solve()
@@ -249,6 +253,8 @@ class QPController(BaselineController):
         Cr = np.block([[self._C, -np.eye(k)], [self._C, np.eye(k)]])
         lr = np.concatenate([np.full(k, -np.inf), l])
         ur = np.concatenate([u, np.full(k, np.inf)])
+        # A new solver object each time, as for the main QP: no history.
+        self.relaxed = self._new_qp(n + k, d, 2 * k, max(self.accuracy, RELAXED_ACCURACY))
         self.relaxed.init(H, gr, A, b, Cr, lr, ur)
         self.relaxed.solve()
         x = self.relaxed.results.x[:n].copy()
