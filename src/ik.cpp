@@ -196,9 +196,18 @@ class ArmPlanner {
   // of the inverse. Otherwise (nearer the threshold) the caller takes the SVD.
   bool well_conditioned(const SmallMatrix &gram, const Eigen::PartialPivLU<SmallMatrix> &lu)
       const {
-    const double bound = gram.trace() * lu.inverse().trace();
+    // A planar task by Eigen's closed-form 3x3 inverse (the 6x6 one is no faster
+    // than the LU's inverse).
+    const double inverse_trace = d_ == 3 ? inverse_trace_of<3>(gram) : lu.inverse().trace();
+    const double bound = gram.trace() * inverse_trace;
     return std::isfinite(bound) && bound > 0.0 &&
            bound < 0.25 * s_.max_condition * s_.max_condition;
+  }
+
+  template <int D>
+  static double inverse_trace_of(const SmallMatrix &gram) {
+    const Eigen::Matrix<double, D, D> G = gram;
+    return G.inverse().trace();
   }
 
   // The tool's drift J̇ q̇ (LOCAL, [linear; angular]): its spatial acceleration at q̈ = 0.
