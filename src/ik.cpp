@@ -190,24 +190,20 @@ class ArmPlanner {
   }
 
   // Whether cond(J) < max_condition for certain, so that joint_rates does not damp
-  // (its SVD would give lambda = 0): gram = J J^T and its LU. cond(J)^2 =
-  // lambda_max(gram) / lambda_min(gram) <= trace(gram) trace(gram^-1) (both
-  // positive definite), at most d^2 cond(J)^2; a margin of 4 covers the round-off
-  // of the inverse. Otherwise (nearer the threshold) the caller takes the SVD.
+  // (its SVD would give lambda = 0): gram = J J^T and its LU. gram's eigenvalues
+  // are positive, so cond(J)^2 = cond(gram) is at most trace^d / det (lambda_max <=
+  // trace, det <= lambda_min lambda_max^(d-1); free from the LU, but up to
+  // d^d cond(gram)^(d-1)) and at most trace(gram) trace(gram^-1) (up to
+  // d^2 cond(gram); one inverse). A margin of 4 covers the round-off. Otherwise
+  // (nearer a singularity) the caller takes the SVD.
   bool well_conditioned(const SmallMatrix &gram, const Eigen::PartialPivLU<SmallMatrix> &lu)
       const {
-    // A planar task by Eigen's closed-form 3x3 inverse (the 6x6 one is no faster
-    // than the LU's inverse).
-    const double inverse_trace = d_ == 3 ? inverse_trace_of<3>(gram) : lu.inverse().trace();
-    const double bound = gram.trace() * inverse_trace;
-    return std::isfinite(bound) && bound > 0.0 &&
-           bound < 0.25 * s_.max_condition * s_.max_condition;
-  }
-
-  template <int D>
-  static double inverse_trace_of(const SmallMatrix &gram) {
-    const Eigen::Matrix<double, D, D> G = gram;
-    return G.inverse().trace();
+    const double threshold = 0.25 * s_.max_condition * s_.max_condition;
+    const double det = lu.determinant(), trace = gram.trace();
+    const double by_det = std::pow(trace, static_cast<double>(d_)) / det;
+    if (det > 0.0 && std::isfinite(by_det) && by_det < threshold) return true;
+    const double by_inverse = trace * lu.inverse().trace();
+    return std::isfinite(by_inverse) && by_inverse > 0.0 && by_inverse < threshold;
   }
 
   // The tool's drift J̇ q̇ (LOCAL, [linear; angular]): its spatial acceleration at q̈ = 0.

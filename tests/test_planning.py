@@ -217,3 +217,25 @@ def test_batched_samples_equal_the_samples(request, fixture, make):
     assert len(poses) == len(times) and all(isinstance(p, pin.SE3) for p in poses)
     np.testing.assert_array_equal(poses[3].homogeneous, batch.pose(3).homogeneous)
     assert np.abs(batch.twists).max() > 0.01  # it moves
+
+
+def test_undamped_rates_through_either_conditioning_bound(ur5_pair):
+    """At max_condition = 100 (threshold 0.25 * 100^2 on cond(J)^2) the UR5s' cheap
+    bound trace(G)^6 / det(G) (G = J J^T) is above it and trace(G) trace(G^-1) below:
+    the compiled planner skips the SVD on the second bound, and its rates are the
+    undamped ones, as the Python's (cond(J) ~ 10 < 100)."""
+    sc = ur5_pair
+    times = sc.sample_times()[:30]
+    compiled = plan(sc.team, sc.trajectory, times, max_condition=100.0)
+    python = plan(sc.team, sc.trajectory, times, compiled=False, max_condition=100.0)
+    plain = plan(sc.team, sc.trajectory, times)
+    for i, arm in enumerate(sc.team.arms):
+        J = arm.tool_jacobian(compiled.q[i][-1])[arm.task_rows]
+        G = J @ J.T
+        assert np.trace(G) ** 6 / np.linalg.det(G) > 0.25 * 100.0**2
+        assert np.trace(G) * np.trace(np.linalg.inv(G)) < 0.25 * 100.0**2
+        for x in ("q", "v", "a"):
+            np.testing.assert_allclose(getattr(compiled, x)[i], getattr(python, x)[i],
+                                       rtol=0, atol=TOL)
+            np.testing.assert_allclose(getattr(compiled, x)[i], getattr(plain, x)[i],
+                                       rtol=0, atol=TOL)
