@@ -58,7 +58,7 @@ find_path(MH_PROXSUITE_INCLUDE proxsuite/proxqp/dense/dense.hpp
 message(STATUS "masterhelper: proxsuite headers: ${MH_PROXSUITE_INCLUDE}")
 
 nanobind_add_module(_cascade NOMINSIZE src/cascade.cpp src/qp.cpp src/floor.cpp src/closed_chain.cpp
-  src/ik.cpp src/run_loop.cpp)
+  src/ik.cpp src/run_loop.cpp src/qp_allocator.cpp)
 target_include_directories(_cascade PRIVATE "${MH_PROXSUITE_INCLUDE}")
 target_link_libraries(_cascade PRIVATE pinocchio::pinocchio_default "${MH_BOOST_PYTHON}")
 # Find libpinocchio and boost_python in site-packages/cmeel.prefix/lib at run time.

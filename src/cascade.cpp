@@ -703,6 +703,7 @@ NB_MODULE(_cascade, mod) {
   mh::register_cascade(mod);
   mh::register_floor(mod);
   mh::register_run_loop(mod);
+  mh::register_qp_allocator(mod);
   register_closed_chain(mod);
   register_ik(mod);
 }

@@ -104,5 +104,6 @@ int cascade_step(nb::handle cascade, const InVec &q, const InVec &v, const InVec
 void register_cascade(nb::module_ &m);
 void register_run_loop(nb::module_ &m);
 void register_floor(nb::module_ &m);
+void register_qp_allocator(nb::module_ &m);
 
 }  // namespace mh

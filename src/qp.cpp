@@ -7,6 +7,7 @@
 // although their solvers stop at 1e-10.
 
 #include "kernel.hpp"
+#include "kkt.hpp"
 
 #include <proxsuite/proxqp/dense/dense.hpp>
 
@@ -18,47 +19,6 @@ namespace {
 
 namespace pq = proxsuite::proxqp;
 using proxsuite::nullopt;
-
-//: A KKT system less well conditioned than this (LU's reciprocal condition
-//: estimate) may give another solution than numpy's solve by more than 1e-10:
-//: the step is routed to the reference.
-constexpr double kKktRcond = 1e-8;
-//: Rows within this of a bound (relative, 1 + |u - l|) are active (kkt.py's callers).
-constexpr double kActiveTol = 1e-6;
-//: polish(check=True)'s tolerance.
-constexpr double kPolishTol = 1e-9;
-
-// kkt.polish's KKT solve for g = 0: x of [[H, E^T], [E, 0]] [x; y] = [0; r].
-// Returns false if the system is degenerate (k > n) or numerically singular.
-bool kkt_solve(const MatrixXd &H, const MatrixXd &E, const VectorXd &r, VectorXd &sol) {
-  const int n = static_cast<int>(H.rows()), k = static_cast<int>(E.rows());
-  if (k > n) return false;
-  MatrixXd K = MatrixXd::Zero(n + k, n + k);
-  K.topLeftCorner(n, n) = H;
-  K.topRightCorner(n, k) = E.transpose();
-  K.bottomLeftCorner(k, n) = E;
-  VectorXd rhs = VectorXd::Zero(n + k);
-  rhs.tail(k) = r;
-  Eigen::PartialPivLU<MatrixXd> lu(K);
-  if (!(lu.rcond() >= kKktRcond)) return false;
-  sol = lu.solve(rhs);
-  return sol.allFinite();
-}
-
-// The active rows of l <= C x <= u at x, as the reference's callers find them.
-void active_rows(const VectorXd &Cx, const VectorXd &l, const VectorXd &u,
-                 std::vector<int> &rows, std::vector<bool> &upper) {
-  rows.clear();
-  upper.clear();
-  for (int j = 0; j < Cx.size(); ++j) {
-    const double tol = kActiveTol * (1.0 + std::abs(u[j] - l[j]));
-    const bool at_lo = std::abs(Cx[j] - l[j]) < tol, at_hi = std::abs(Cx[j] - u[j]) < tol;
-    if (at_lo || at_hi) {
-      rows.push_back(j);
-      upper.push_back(at_hi && !at_lo);
-    }
-  }
-}
 
 }  // namespace
 

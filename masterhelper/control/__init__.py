@@ -2,8 +2,9 @@
 
 Importing this package registers the built-in allocators, in this order:
 master-helper, master-only (:mod:`.cascade`), pseudo-inverse, erhart-hirche
-(:mod:`.baselines`), qp (:mod:`.qp`); and the compiled variant of the first two
-(:mod:`.compiled`), which ``make_controller`` returns for them.
+(:mod:`.baselines`), qp (:mod:`.qp`); and the compiled variants of the first two
+(:mod:`.compiled`) and of qp (:mod:`.qp_compiled`), which ``make_controller``
+returns for them.
 """
 
 from .allocator import (
@@ -20,12 +21,13 @@ from .cascade import MasterHelperController, MasterOnlyController, clip, transmi
 from .compiled import CompiledCascade
 from .feedback import Feedback
 from .qp import QPController
+from .qp_compiled import CompiledQP
 from .state import ReferenceSample, TeamState
 from .step import ArmStep, Step
 
 __all__ = [
     "REGISTRY", "Allocator", "ArmStep", "BaselineController",
-    "CompiledCascade", "ErhartHircheController",
+    "CompiledCascade", "CompiledQP", "ErhartHircheController",
     "Feedback", "MasterHelperController", "MasterOnlyController", "Option",
     "PseudoInverseController", "QPController", "ReferenceSample", "Step", "TeamState",
     "allocator_class", "allocator_names", "clip", "make_controller", "register_allocator",

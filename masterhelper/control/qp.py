@@ -93,6 +93,8 @@ class QPController(BaselineController):
         "max_iter": Option(1000, "PROX-QP's iteration cap, an integer >= 1"),
         "deficit_tol": Option(1e-6, "limit excess [N m] up to which a failed solve counts "
                               "as feasible"),
+        "reference": Option(False, "use this plain reference implementation, never the "
+                            "compiled one"),
     }
 
     def __init__(self, team: Team, kp: float | Sequence[float] = 100.0,
@@ -153,6 +155,17 @@ class QPController(BaselineController):
         #: After :meth:`compute`: ``|G F - w_O|_inf`` of the split [N, N m].
         self.last_equality_residual = 0.0
 
+    @classmethod
+    def create(cls, team, kp=100.0, kd=20.0, *, feedback=None, reference: bool = False,
+               **options):
+        """This reference implementation. ``reference`` (the option) is the factory's:
+        :func:`~masterhelper.control.allocator.make_controller` returns the compiled
+        variant (:mod:`~masterhelper.control.qp_compiled`, equal to this one to 1e-10)
+        unless it is True."""
+        if not isinstance(reference, bool):
+            raise InvalidValue("reference", reference, "expected true or false")
+        return cls(team, kp, kd, feedback=feedback, **options)
+
     def reset(self) -> None:
         """Cold-start the next step's QP instead of warm-starting it from this one's."""
         self._initialized = False
@@ -179,15 +192,21 @@ class QPController(BaselineController):
             self._l[r] = -lim - base
             self._u[r] = lim - base
 
-    def split(self, w_O, tau0, J):
+    def scaled_problem(self, w_O: np.ndarray, tau0: list[np.ndarray], J: list[np.ndarray]):
+        """The step's QP data divided by its scale (the solver's absolute accuracy
+        becomes a relative one): ``(g, b, l, u, scale)``, ``l = u = None`` without
+        limits; H and C are left in ``self._H``, ``self._C``."""
         self._torque_terms(tau0, J)
-        # Solve for F / scale: the solver's absolute accuracy becomes a relative one.
         scale = max(1.0, float(np.abs(w_O).max()), max(float(np.abs(t).max()) for t in tau0))
         b, g = w_O / scale, self._g / scale
         l, u = self._l / scale, self._u / scale
-        C = self._C if self.n_in else None
         if not self.n_in:
             l = u = None
+        return g, b, l, u, scale
+
+    def split(self, w_O, tau0, J):
+        g, b, l, u, scale = self.scaled_problem(w_O, tau0, J)
+        C = self._C if self.n_in else None
         qp = self.qp
         if self._initialized:
             qp.update(H=self._H, g=g, b=b, C=C, l=l, u=u)
@@ -208,16 +227,27 @@ class QPController(BaselineController):
                 x, self.last_polished = polished, True
         residual = float(np.abs(self.G @ x - b).max()) * scale
         if status != self._SOLVED or residual > QP_EQUALITY_TOL:
-            self._initialized = False  # cold start next step, not from a failed iterate
-            why = (status.name if status != self._SOLVED
-                   else f"|G F - w_O| = {residual:.3g} > {QP_EQUALITY_TOL:g}")
-            reason = (f"the limits cannot supply w_O (PROX-QP: {why}); deficit = least-norm "
-                      "limit excess over all splits meeting w_O")
-            x = self._relaxed_split(g, b, l, u, scale, reason)
-            self.last_relaxed = True
-            residual = float(np.abs(self.G @ x - b).max()) * scale
+            x, residual = self.relaxed_fallback(g, b, l, u, scale, status, residual)
         self.last_equality_residual = residual
         return (scale * x).reshape(self.team.m, self.team.dim)
+
+    def relaxed_fallback(self, g, b, l, u, scale: float, status, residual: float):
+        """After a failed main QP (``status`` not solved, or its split's ``residual``
+        ``|G F - w_O|_inf`` [N, N m] above :data:`QP_EQUALITY_TOL`): the relaxed QP's
+        split (scaled, shape (n,)) and its residual, from :meth:`scaled_problem`'s
+        data. The next step's main QP cold-starts.
+
+        Raises:
+            InfeasibleAllocation: the least limit excess is above ``deficit_tol``.
+        """
+        self._initialized = False  # cold start next step, not from a failed iterate
+        why = (status.name if status != self._SOLVED
+               else f"|G F - w_O| = {residual:.3g} > {QP_EQUALITY_TOL:g}")
+        reason = (f"the limits cannot supply w_O (PROX-QP: {why}); deficit = least-norm "
+                  "limit excess over all splits meeting w_O")
+        x = self._relaxed_split(g, b, l, u, scale, reason)
+        self.last_relaxed = True
+        return x, float(np.abs(self.G @ x - b).max()) * scale
 
     def _polish(self, g, b, l, u, upper, lower):
         """The KKT solution with the given active limits as equalities (scaled split,
