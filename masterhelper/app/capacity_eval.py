@@ -120,6 +120,7 @@ class Evaluator:
         self.times = np.asarray(ref.times)
         self.evaluations = 0
         self.joints = [joint_names(a) for a in self.arms]
+        self._limits = [(a.limit_map, a.torque_limit) for a in self.arms]
         # Per instant, in this order: the reference's state side by side (the compiled
         # cascade's input) and the kinematics (any other allocator's), made on first use.
         self._flat = [np.ascontiguousarray(np.concatenate([x[p] for p in self.perm], axis=1))
@@ -155,19 +156,20 @@ class Evaluator:
     def violation(self, step, k: int) -> Violation | None:
         """The worst failure of one step, or None if it is carried."""
         worst = None
-        for i, arm in enumerate(self.arms):
-            L = arm.limit_map
-            unmet = np.abs(L @ step.unmet[i]) if i < len(step.unmet) else np.zeros(arm.nv)
-            j = int(np.argmax(unmet))
-            if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
-                worst = Violation(k, float(self.times[k]), arm.name, self.joints[i][j],
-                                  "unmet", float(unmet[j]))
-            if arm.torque_limit is not None:
-                over = np.abs(L @ step.torques[i]) - arm.torque_limit
-                j = int(np.argmax(over))
+        unmets, torques = step.unmet, step.torques
+        for i, (L, lim) in enumerate(self._limits):
+            if i < len(unmets):
+                unmet = np.abs(L @ unmets[i])
+                j = int(unmet.argmax())
+                if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
+                    worst = Violation(k, float(self.times[k]), self.arms[i].name,
+                                      self.joints[i][j], "unmet", float(unmet[j]))
+            if lim is not None:
+                over = np.abs(L @ torques[i]) - lim
+                j = int(over.argmax())
                 if over[j] > LIMIT_TOL and (worst is None or over[j] > worst.amount):
-                    worst = Violation(k, float(self.times[k]), arm.name, self.joints[i][j],
-                                      "over limit", float(over[j]))
+                    worst = Violation(k, float(self.times[k]), self.arms[i].name,
+                                      self.joints[i][j], "over limit", float(over[j]))
         return worst
 
     def check(self, mass: float, instants: Sequence[int],
