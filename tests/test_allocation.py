@@ -31,6 +31,7 @@ from masterhelper.control import (
 )
 from masterhelper.control.cascade import MasterHelperController
 from masterhelper.control.compiled import CompiledCascade
+from masterhelper.control.qp_compiled import CompiledQP
 from masterhelper.errors import InfeasibleAllocation, InvalidValue, ShapeError
 from masterhelper.model.arm import Arm
 from masterhelper.model.payload import Payload
@@ -459,14 +460,16 @@ def test_baselines_clip_and_report_unmet(ur5):
 def test_registry_builds_every_allocator(ur5):
     team = ur5.master_limited
     assert set(BASELINES) | {"master-helper", "master-only"} <= set(allocator_names())
-    # The cascade's default is the compiled one; reference=True gives the plain one.
+    # The cascade's and the qp's default is the compiled one; reference=True gives the
+    # plain one.
     kinds = {"pseudo-inverse": PseudoInverseController, "erhart-hirche": ErhartHircheController,
-             "qp": QPController, "master-helper": CompiledCascade,
+             "qp": CompiledQP, "master-helper": CompiledCascade,
              "master-only": CompiledCascade}
     for name, cls in kinds.items():
         ctrl = make_controller(team, name, KP, KD)
         assert type(ctrl) is cls and ctrl.allocator == name
-    plain_kinds = {"master-helper": MasterHelperController, "master-only": MasterOnlyController}
+    plain_kinds = {"master-helper": MasterHelperController, "master-only": MasterOnlyController,
+                   "qp": QPController}
     for name, cls in plain_kinds.items():
         plain = make_controller(team, name, KP, KD, reference=True)
         assert type(plain) is cls and plain.allocator == name

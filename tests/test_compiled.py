@@ -462,4 +462,6 @@ def test_run_summary_counts_the_compiled_steps(tmp_path):
     assert result.summary["compiled"] == {"steps": len(result.log.t), "routed": 0,
                                           "routed_reasons": {}}
     qp = run(sc, tmp_path / "qp", allocator="qp", plots=False, replay=False)
-    assert qp.summary["compiled"] == {"steps": 0, "routed": 0, "routed_reasons": {}}
+    # The qp's split is compiled too (CompiledQP): every step through its kernel.
+    assert qp.summary["compiled"] == {"steps": len(qp.log.t), "routed": 0,
+                                      "routed_reasons": {}}

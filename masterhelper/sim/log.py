@@ -82,8 +82,9 @@ class Log:
     #: Member names, e.g. ``"master-helper"``, in the columns' order.
     members: list = field(default_factory=list)
     #: ``{"steps", "routed", "routed_reasons"}``: control steps the compiled cascade
-    #: computed (0 for another allocator), how many of them its Python reference
-    #: computed instead, and why (reason -> count); None for a log not from a run.
+    #: (or the compiled qp's split) computed (0 for another allocator), how many of
+    #: them its Python reference computed instead, and why (reason -> count); None
+    #: for a log not from a run.
     compiled: dict | None = None
     #: Per arm, :attr:`ArmStep.handed_on`: the wrench arm i hands on, at the next
     #: arm's tool in T_i+1, task rows, shape (N, dim) [N; N m] (zeros for the last arm).

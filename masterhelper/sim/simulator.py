@@ -26,6 +26,7 @@ import pinocchio as pin
 
 from ..control.allocator import Allocator
 from ..control.compiled import CompiledCascade
+from ..control.qp_compiled import CompiledQP
 from ..control.state import ReferenceSample, TeamState
 from ..errors import InvalidValue, MasterHelperError
 from ..motion.planning import Reference
@@ -122,6 +123,8 @@ class Simulator:
         rec = Recorder(team, steps)
         compiled = isinstance(ctrl, CompiledCascade)
         routed: dict[str, int] = {}
+        split_before = ((ctrl.compiled_steps, dict(ctrl.routed))
+                        if isinstance(ctrl, CompiledQP) else None)
         if compiled:  # the reference's samples side by side, one row per instant
             Q_d, V_d, A_d = (np.ascontiguousarray(np.concatenate([x[i] for i in range(m)], axis=1))
                              for x in (ref.q, ref.v, ref.a))
@@ -190,8 +193,14 @@ class Simulator:
         log = rec.finish(rec.filled, complete=not stop_reason, stop_reason=stop_reason)
         log.controller_seconds = controller_time
         # Every run says it (a sweep's rows keep one set of columns): an allocator
-        # that is not the compiled cascade computed no step in C++.
-        log.compiled = {"steps": rec.filled if compiled else 0, "routed": sum(routed.values()),
+        # that is neither the compiled cascade nor the compiled qp computed no step in
+        # C++; the qp's steps are those whose split went through its kernel.
+        steps_compiled = rec.filled if compiled else 0
+        if split_before is not None:
+            done, was = split_before
+            routed = {why: n - was[why] for why, n in ctrl.routed.items() if n > was[why]}
+            steps_compiled = ctrl.compiled_steps - done + sum(routed.values())
+        log.compiled = {"steps": steps_compiled, "routed": sum(routed.values()),
                         "routed_reasons": dict(sorted(routed.items()))}
         for x in outer:
             log.sensors.update(x.arrays(len(log.t)))
