@@ -65,7 +65,7 @@ def _step(ctrl, ev: Evaluator, k: int, offset: float, rng_seed: int):
 
 def _same(ctrl_a, a, ctrl_b, b) -> bool:
     """Whether two (step, exception) outcomes agree to TOL (a reproducibility probe)."""
-    (s_a, e_a), (s_b, e_b) = a, b
+    e_a, e_b = a[1], b[1]
     if (e_a is None) != (e_b is None):
         return False
     if e_a is not None:
