@@ -15,6 +15,7 @@ torques are read as :attr:`Step.torques` (no per-arm objects).
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -69,6 +70,8 @@ class Violation:
         joint: Joint name, limit coordinate index order (None as ``arm``).
         kind: "unmet", "over limit" or "infeasible".
         amount: Unmet torque, excess over the limit, or the QP's deficit [N m].
+        s: For a step at a path state (:meth:`Evaluator.check_state`), its path
+            parameter (``k`` is then -1 and ``t`` NaN); None otherwise.
     """
 
     k: int
@@ -77,6 +80,7 @@ class Violation:
     joint: str | None
     kind: str
     amount: float
+    s: float | None = None
 
 
 def joint_names(arm) -> list[str]:
@@ -88,6 +92,16 @@ def joint_names(arm) -> list[str]:
     return names
 
 
+def derated(arm, derate: float):
+    """``arm`` with its torque limits scaled by ``1 - derate`` (a shallow copy; the
+    arm itself if ``derate`` is 0 or it has no limits)."""
+    if not derate or arm.torque_limit is None:
+        return arm
+    out = copy.copy(arm)
+    out.torque_limit = np.asarray(arm.torque_limit, dtype=float) * (1.0 - float(derate))
+    return out
+
+
 class Evaluator:
     """One allocator at one cascade order, evaluated on the planned reference states.
 
@@ -97,18 +111,21 @@ class Evaluator:
             in the scenario's cascade order.
         allocator: A registered allocator name.
         order: Arm names, master first; the scenario's order if None.
+        derate: Every arm's torque limits scaled by ``1 - derate`` (0 <= derate < 1),
+            for the allocator and the checks alike (``retime``'s margin).
 
     Attributes:
         evaluations: ``allocate`` calls made so far.
     """
 
     def __init__(self, scenario: Scenario, ref: Reference, allocator: str,
-                 order: Sequence[str] | None = None):
+                 order: Sequence[str] | None = None, derate: float = 0.0):
         team = scenario.team
         names = [a.name for a in team.arms]
         order = list(order) if order is not None else names
         self.perm = [names.index(n) for n in order]
-        self.arms = [team.arms[p] for p in self.perm]
+        self.derate = float(derate)
+        self.arms = [derated(team.arms[p], self.derate) for p in self.perm]
         self.grasps = [team.grasps[p] for p in self.perm]
         self.kp = [scenario.kp[p] for p in self.perm]
         self.kd = [scenario.kd[p] for p in self.perm]
@@ -120,7 +137,6 @@ class Evaluator:
         self.times = np.asarray(ref.times)
         self.evaluations = 0
         self.joints = [joint_names(a) for a in self.arms]
-        self._limits = [(a.limit_map, a.torque_limit) for a in self.arms]
         # Per instant, in this order: the reference's state side by side (the compiled
         # cascade's input) and the kinematics (any other allocator's), made on first use.
         self._flat = [np.ascontiguousarray(np.concatenate([x[p] for p in self.perm], axis=1))
@@ -153,23 +169,64 @@ class Evaluator:
             state = self._states[k] = TeamState(ctrl.team, q, v)
         return ctrl.allocate(state, ReferenceSample(q, v, a))
 
-    def violation(self, step, k: int) -> Violation | None:
-        """The worst failure of one step, or None if it is carried."""
+    def step_at(self, ctrl, q: Sequence[np.ndarray], v: Sequence[np.ndarray],
+                a: Sequence[np.ndarray]):
+        """``allocate`` (after :meth:`Allocator.reset`) with the measured state on an
+        arbitrary reference ``(q, v, a)`` (feedback zero), not one of ``ref``'s instants.
+
+        Args:
+            ctrl: The allocator (:meth:`controller`).
+            q, v, a: Per arm in this evaluator's cascade order, the reference
+                configuration (nq_i,), velocity (nv_i,) and acceleration (nv_i,).
+        """
+        self.evaluations += 1
+        ctrl.reset()
+        return ctrl.allocate(TeamState(ctrl.team, q, v), ReferenceSample(q, v, a))
+
+    def check_state(self, ctrl, q: Sequence[np.ndarray], v: Sequence[np.ndarray],
+                    a: Sequence[np.ndarray], s: float | None = None,
+                    limit_scale: float = 1.0) -> Violation | None:
+        """One history-free step at an arbitrary reference state: its worst failure
+        (``k = -1``, ``t`` NaN, ``s`` as given), or None if it is carried.
+
+        Args:
+            ctrl, q, v, a: As :meth:`step_at` (per arm in cascade order).
+            s: The path parameter the state belongs to, recorded in the Violation.
+            limit_scale: The torque limits are checked scaled by this factor.
+        """
+        try:
+            step = self.step_at(ctrl, q, v, a)
+        except InfeasibleAllocation as exc:
+            return Violation(-1, math.nan, None, None, "infeasible", float(exc.deficit), s)
+        return self.violation(step, -1, limit_scale=limit_scale, s=s)
+
+    def violation(self, step, k: int, *, limit_scale: float = 1.0,
+                  s: float | None = None) -> Violation | None:
+        """The worst failure of one step, or None if it is carried.
+
+        Args:
+            step: The step (:meth:`step`).
+            k: Its instant (-1 for a path state: ``t`` is then NaN).
+            limit_scale: The torque limits are checked scaled by this factor.
+            s: Path parameter recorded in the Violation.
+        """
         worst = None
-        unmets, torques = step.unmet, step.torques
-        for i, (L, lim) in enumerate(self._limits):
-            if i < len(unmets):
-                unmet = np.abs(L @ unmets[i])
-                j = int(unmet.argmax())
-                if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
-                    worst = Violation(k, float(self.times[k]), self.arms[i].name,
-                                      self.joints[i][j], "unmet", float(unmet[j]))
-            if lim is not None:
-                over = np.abs(L @ torques[i]) - lim
-                j = int(over.argmax())
+        t = float(self.times[k]) if k >= 0 else math.nan
+        # Step.torques and Step.unmet, not Step.arms: a compiled step builds its ArmSteps
+        # (condition numbers included) on first access, which costs more than the step.
+        torques, unmets = step.torques, step.unmet
+        for i, arm in enumerate(self.arms):
+            L = arm.limit_map
+            unmet = np.abs(L @ unmets[i]) if i < len(unmets) else np.zeros(arm.nv)
+            j = int(np.argmax(unmet))
+            if unmet[j] > UNMET_TOL and (worst is None or unmet[j] > worst.amount):
+                worst = Violation(k, t, arm.name, self.joints[i][j], "unmet", float(unmet[j]), s)
+            if arm.torque_limit is not None:
+                over = np.abs(L @ torques[i]) - limit_scale * arm.torque_limit
+                j = int(np.argmax(over))
                 if over[j] > LIMIT_TOL and (worst is None or over[j] > worst.amount):
-                    worst = Violation(k, float(self.times[k]), self.arms[i].name,
-                                      self.joints[i][j], "over limit", float(over[j]))
+                    worst = Violation(k, t, arm.name, self.joints[i][j], "over limit",
+                                      float(over[j]), s)
         return worst
 
     def check(self, mass: float, instants: Sequence[int],

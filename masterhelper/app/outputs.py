@@ -150,14 +150,16 @@ def staged_dir(dest: str | os.PathLike) -> Iterator[Path]:
 
 # ----------------------------------------------------------------- summary
 def summarize(*, scenario: str, allocator: str, team: Team, log: Log, control_dt: float,
-              sim_dt: float, wall_time_s: float, squeeze_N=None) -> dict:
+              sim_dt: float, wall_time_s: float, squeeze_N=None,
+              wrench_source: str = "plant") -> dict:
     """The run's summary.json content.
 
     Torques are reported in the coordinates each arm's limits use; the limit
     violation is that of the commanded torques or of those the plant reports it
     applied, whichever is larger; internal forces as
     :func:`masterhelper.app.internal.internal_summary` says (``squeeze_N``: the
-    commanded squeeze, per member [N], or None).
+    commanded squeeze, per member [N], or None; ``wrench_source``: where the log's
+    wrenches come from, a key of :data:`masterhelper.app.internal.WRENCH_SOURCES`).
     """
     arms = []
     for i, arm in enumerate(team.arms):
@@ -197,7 +199,7 @@ def summarize(*, scenario: str, allocator: str, team: Team, log: Log, control_dt
             "max_position_residual_m": _max(log.residual_position),
             "max_orientation_residual_rad": _max(log.residual_orientation),
         },
-        **internal_summary(team, log, squeeze_N),
+        **internal_summary(team, log, squeeze_N, wrench_source),
         "unmet_deficit": {"max_norm": _max(log.unmet)},
         "sum_sq_torque": effort,
     }
@@ -229,9 +231,11 @@ def save_log(path: str | os.PathLike, log: Log, team: Team, *, scenario_path: st
     ``force_imbalance``, ``torque_imbalance`` (load sharing,
     :func:`masterhelper.sim.log.load_share_norms`),
     ``tensions`` (N, n_members) (virtual-linkage member tensions [N]),
-    ``squeeze`` (N, n_members) (the tension the commanded squeeze realized [N]),
+    ``squeeze`` (N, n_members) (the model's tension with the commanded squeeze [N];
+    the plant's are ``tensions``),
     ``unmet``, ``object_poses`` (N, 4, 4), the sensors' readings and truths and
-    the object feedback's arrays where a run has them (:attr:`Log.sensors`), plus
+    the object feedback's arrays where a run has them (:attr:`Log.sensors`), the
+    time scaling's ``time_scaling/s``, ``/ds``, ``/dds`` where it ran (:attr:`Log.timing`), plus
     ``meta`` (JSON text: scenario path,
     allocator, arm names, member names ``members`` in the tension columns' order,
     completeness).
@@ -254,6 +258,7 @@ def save_log(path: str | os.PathLike, log: Log, team: Team, *, scenario_path: st
         value = getattr(log, key)
         arrays[key] = value if value is not None else np.zeros((n, 0))
     arrays.update(log.sensors)
+    arrays.update(log.timing)
     meta = {"scenario_path": str(scenario_path), "allocator": allocator,
             "arms": [a.name for a in team.arms], "members": list(log.members),
             "complete": bool(log.complete),

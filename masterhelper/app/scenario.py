@@ -29,6 +29,8 @@ except ModuleNotFoundError:  # Python 3.10
 
 from ..control.object_feedback import ObjectFeedbackParams
 from ..control.robust import DEFAULT_VARIANT
+from ..control.squeeze_feedback import SqueezeFeedbackParams
+from ..control.time_scaling_params import TimeScalingParams
 from ..errors import ScenarioError, close_matches
 from ..model.team import Team
 from ..motion.trajectories import Trajectory
@@ -67,10 +69,15 @@ class Scenario:
         squeeze_N: ``control.squeeze_N`` as one tension per linkage member [N], or None.
         sensors: ``[sensors]``: per sensor present, its values (defaults filled).
         object_feedback: ``control.object_feedback`` (mode ``"none"``: off).
+        squeeze_feedback: ``control.squeeze_feedback`` and its gains (inactive: off).
+        time_scaling: ``control.time_scaling`` (mode ``"none"``: off).
         settle: The settle's ``[simulation]`` keys (:mod:`masterhelper.sim.settle`).
         on_violation: ``limits.on_violation``: "report" or "stop".
         tolerance_m: ``tracking.tolerance_m``, the object error a followed run stays within [m].
         unmet_tolerance_Nm: ``tracking.unmet_tolerance_Nm`` [N m].
+        timing: ``trajectory.timing``: "fastest" (``run`` and ``check`` retime the path
+            first, :func:`masterhelper.app.retime.fastest_scenario`) or the type's own.
+        duration_given: ``simulation.duration`` is set (else it follows the trajectory's).
         overrides: The ``--set`` overrides applied to the file (dotted key -> value).
         raw: The parsed TOML (overrides applied).
     """
@@ -99,10 +106,14 @@ class Scenario:
     squeeze_N: list[float] | None = None
     sensors: dict = field(default_factory=dict)
     object_feedback: ObjectFeedbackParams = field(default_factory=ObjectFeedbackParams)
+    squeeze_feedback: SqueezeFeedbackParams = field(default_factory=SqueezeFeedbackParams)
+    time_scaling: TimeScalingParams = field(default_factory=TimeScalingParams)
     settle: SettleParams = field(default_factory=SettleParams)
     on_violation: str = "report"
     tolerance_m: float = 0.01
     unmet_tolerance_Nm: float = 1e-6
+    timing: str = "auto"
+    duration_given: bool = False
     overrides: dict = field(default_factory=dict)
     raw: dict = field(repr=False, default_factory=dict)
 

@@ -40,7 +40,25 @@ def format_summary(s: dict) -> str:
                  f"{c['max_orientation_residual_rad']:.2e} rad;  "
                  f"unmet: {s['unmet_deficit']['max_norm']:.3g} N m")
     lines.append("  " + internal_line(w, s.get("load_share"), s.get("squeeze")))
+    if "time_scaling" in s:
+        lines.append("  " + scaling_line(s["time_scaling"]))
     return "\n".join(lines)
+
+
+def scaling_line(ts: dict) -> str:
+    """The summary's ``time_scaling`` in one line."""
+    if ts["stopped"]:
+        head = (f"time scaling: stopped at s = {ts['stop_s']:.4g}"
+                + (f" (t = {ts['stop_t_s']:.4g} s)" if ts["stop_t_s"] is not None else ""))
+    elif ts["arrived"]:
+        head = (f"time scaling: arrived at {ts['arrival_s']:.4g} s "
+                f"({1e3 * ts['delay_s']:.4g} ms late)")
+    else:
+        head = f"time scaling: not arrived (s = {ts['final_s']:.4g})"
+    ratio = ts["min_speed_ratio"]
+    speed = "" if ratio is None else f", slowest {100 * ratio:.3g} % of the nominal speed"
+    return (f"{head}{speed}; path error {1e3 * ts['path_error_m']:.4g} mm, against the "
+            f"original timing {1e3 * ts['nominal_timing_error']['max_position_error_m']:.4g} mm")
 
 
 def internal_line(w: dict, share: dict | None, squeeze: dict | None) -> str:
@@ -58,6 +76,11 @@ def internal_line(w: dict, share: dict | None, squeeze: dict | None) -> str:
                  f"{share['max_torque_imbalance_Nm']:.1f} N m")
     if squeeze and squeeze.get("set_N") is not None:
         set_ = ", ".join(f"{x:g}" for x in squeeze["set_N"])
-        text += (f";  squeeze set [{set_}] N, realized within "
-                 f"{squeeze['max_deviation_N']:.3g} N")
+        dev = squeeze.get("max_deviation_N")
+        if dev is None:
+            text += f";  squeeze set [{set_}] N, not measured"
+        else:
+            after = squeeze.get("after_s", 0.0)
+            text += (f";  squeeze set [{set_}] N, felt within {dev:.3g} N after {after:g} s "
+                     f"({squeeze.get('source', 'plant')})")
     return text

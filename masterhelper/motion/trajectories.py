@@ -20,6 +20,7 @@ decorator.
 
 from __future__ import annotations
 
+import copy
 import math
 from abc import ABC
 from collections.abc import Sequence
@@ -31,7 +32,7 @@ import pinocchio as pin
 from ..errors import InvalidValue
 from ..keys import Key
 from ..registry import Registry
-from .timing import LinearTiming, MinimumJerkTiming, Timing
+from .timing import LinearTiming, MinimumJerkTiming, SineTiming, Timing
 
 #: Trajectory classes by their scenario ``trajectory.type``.
 TRAJECTORIES: Registry[Trajectory] = Registry("trajectory type", "trajectory.type", "type_name")
@@ -60,8 +61,11 @@ class Trajectory(ABC):
     type_name: ClassVar[str] = ""
     #: One line for the README.
     summary: ClassVar[str] = ""
-    #: Scenario keys of this type besides ``type`` and ``duration``.
+    #: Scenario keys of this type besides ``type``, ``duration`` and ``timing``.
     KEYS: ClassVar[dict[str, Key]] = {}
+    #: The ``trajectory.timing`` values of this type: "auto" (its own timing over
+    #: ``duration``) and "fastest" (``run`` and ``check`` retime the path first).
+    TIMINGS: ClassVar[tuple[str, ...]] = ("auto", "fastest")
 
     @classmethod
     def schema(cls) -> dict[str, Key]:
@@ -70,6 +74,10 @@ class Trajectory(ABC):
         return {"type": Key("str", None, names, required=True),
                 "duration": Key("float", None, "length of the motion [s]", required=True,
                                 positive=True),
+                "timing": Key("str", "auto", "\"auto\" (the type's own timing over duration) "
+                              "or \"fastest\" (`run` and `check` first retime the path: the "
+                              "fastest timing the team keeps with the run's allocator, as "
+                              "`masterhelper retime` computes it)"),
                 **cls.KEYS}
 
     @classmethod
@@ -110,6 +118,21 @@ class Trajectory(ABC):
         pose, d1, d2 = self.path(s)
         return pose, d1 * ds, d2 * (ds * ds) + d1 * dds
 
+    def retimed(self, timing: Timing) -> Trajectory:
+        """The same path with another timing: a shallow copy whose ``timing`` is
+        ``timing`` and ``duration`` its duration (the path and what it reads are
+        shared, so ``path(s)`` is unchanged and ``sample`` composes it with
+        ``timing``)."""
+        out = copy.copy(self)
+        out.timing = timing
+        out.duration = float(timing.duration)
+        return out
+
+    def native_timing(self) -> bool:
+        """Whether :attr:`timing` is the one the type built (so a closed-form
+        :meth:`sample` of the subclass applies), not one given by :meth:`retimed`."""
+        return self.timing is getattr(self, "_built_timing", None)
+
 
 @register_trajectory
 class Sinusoid(Trajectory):
@@ -117,6 +140,15 @@ class Sinusoid(Trajectory):
 
     The paper's motion (Gao & Cheng 1991, Section 6) is ``A = (0.5, 0.5, 0)`` m,
     ``omega = pi/2`` rad/s, ``t0 = 1`` s over t in [0, 2] s.
+
+    As a path: where sin is monotone over the motion (the phase crosses no
+    turning point inside it, as in the paper's), the path is the straight
+    segment ``c + A (sin phi0 + s (sin phi1 - sin phi0))``, whose tangent never
+    vanishes (a retiming needs that: the phase parameter's ``d1 ∝ cos`` is zero
+    where the paper's motion starts and ends), with the timing
+    :class:`~masterhelper.motion.timing.SineTiming`; otherwise the path
+    parameter is the phase, ``s = t / duration`` (:class:`LinearTiming`). Either
+    way ``sample(t)`` is the closed form above.
 
     Args:
         center: Placement of O at ``sin = 0`` (its rotation is kept throughout).
@@ -146,13 +178,28 @@ class Sinusoid(Trajectory):
         self.omega, self.t0, self.duration = float(omega), float(t0), float(duration)
         if not self.duration > 0:
             raise InvalidValue("trajectory.duration", duration, "duration must be > 0 s")
-        self.timing = LinearTiming(self.duration)
+        #: The file's duration, which the path's geometry is defined over.
+        self.span = self.duration
+        phases = sorted((-self.omega * self.t0, self.omega * (self.duration - self.t0)))
+        #: Whether the path is the straight segment (sin monotone over the motion).
+        self.straight = self.omega != 0 and _monotone_sine(*phases)
+        if self.straight:
+            self.timing = self._built_timing = SineTiming(self.duration, self.omega, self.t0)
+            self.sin0, self.sin_span = self.timing.sin0, self.timing.span
+        else:
+            self.timing = self._built_timing = LinearTiming(self.duration)
 
     def path(self, s: float):
-        """``s = t / duration``: the sinusoid over its duration (see :meth:`Trajectory.path`)."""
-        T = self.duration
-        phase = self.omega * (min(max(s, 0.0), 1.0) * T - self.t0)
+        """The straight segment (``straight``) or the phase ``omega (s span - t0)``
+        (see the class and :meth:`Trajectory.path`)."""
+        s = min(max(s, 0.0), 1.0)
         R = self.center.rotation
+        if self.straight:
+            p = self.center.translation + self.amplitude * (self.sin0 + s * self.sin_span)
+            d1 = np.concatenate([R.T @ (self.amplitude * self.sin_span), np.zeros(3)])
+            return pin.SE3(R, p), d1, np.zeros(6)
+        T = self.span
+        phase = self.omega * (s * T - self.t0)
         p = self.center.translation + self.amplitude * math.sin(phase)
         d1 = np.concatenate([R.T @ (self.amplitude * self.omega * T * math.cos(phase)),
                              np.zeros(3)])
@@ -161,6 +208,8 @@ class Sinusoid(Trajectory):
         return pin.SE3(R, p), d1, d2
 
     def sample(self, t: float):
+        if not self.native_timing():
+            return super().sample(t)
         # Its own closed form (the composition of path and timing up to round-off).
         s = min(max(t, 0.0), self.duration)
         phase = self.omega * (s - self.t0)
@@ -205,7 +254,7 @@ class MinimumJerk(Trajectory):
         if not self.duration > 0:
             raise InvalidValue("trajectory.duration", duration, "duration must be > 0 s")
         self.xi = pin.log6(self.start.actInv(self.goal)).vector
-        self.timing = MinimumJerkTiming(self.duration)
+        self.timing = self._built_timing = MinimumJerkTiming(self.duration)
 
     def path(self, s: float):
         """The geodesic ``start · exp6(s xi)``; d1 = xi, d2 = 0 (see :meth:`Trajectory.path`)."""
@@ -213,6 +262,8 @@ class MinimumJerk(Trajectory):
         return self.start * pin.exp6(pin.Motion(s * self.xi)), self.xi.copy(), np.zeros(6)
 
     def sample(self, t: float):
+        if not self.native_timing():
+            return super().sample(t)
         # Its own closed form (the composition of path and timing up to round-off).
         T = self.duration
         tau = min(max(t / T, 0.0), 1.0)
@@ -222,3 +273,10 @@ class MinimumJerk(Trajectory):
         dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2 * moving
         pose = self.start * pin.exp6(pin.Motion(s * self.xi))
         return pose, ds * self.xi, dds * self.xi
+
+
+def _monotone_sine(lo: float, hi: float) -> bool:
+    """Whether no turning point of sin, ``(k + 1/2) pi``, lies strictly inside (lo, hi)."""
+    eps = 1e-9 * max(1.0, abs(lo), abs(hi))
+    k = math.ceil((lo + eps) / math.pi - 0.5)  # first turning point above lo
+    return (k + 0.5) * math.pi >= hi - eps

@@ -50,7 +50,8 @@ def applies(sim) -> bool:
             and type(ctrl).route is CompiledCascade.route
             and isinstance(plant, ClosedChain) and type(plant).advance is ClosedChain.advance
             and plant.compiled and (plant.tableau is not None or plant.friction is None)
-            and sim.sensor is None and sim.sensors is None and sim.object_feedback is None)
+            and sim.sensor is None and sim.sensors is None and sim.object_feedback is None
+            and sim.squeeze_feedback is None)
 
 
 def _side_by_side(per_arm: list) -> np.ndarray:

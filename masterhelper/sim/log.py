@@ -76,8 +76,9 @@ class Log:
     #: Virtual-linkage member tensions of ``wrenches``, (N, n_members) [N],
     #: positive pulling the grasps apart (:mod:`masterhelper.model.linkage`).
     tensions: np.ndarray | None = None
-    #: Per step, the tension the commanded squeeze realized (:attr:`Step.squeeze`),
-    #: (N, n_members) [N]; zeros without a squeeze.
+    #: Per step, the model's tension with the commanded squeeze (:attr:`Step.squeeze`,
+    #: the controller's account; the plant's is ``tensions``), (N, n_members) [N];
+    #: zeros without a squeeze.
     squeeze: np.ndarray | None = None
     #: Member names, e.g. ``"master-helper"``, in the columns' order.
     members: list = field(default_factory=list)
@@ -99,6 +100,10 @@ class Log:
     #: Per arm, the joint torques no arm supplied (:attr:`Step.unmet`), shape (N, nv_i)
     #: [N m] (joint coordinates); ``unmet`` is their norm per step.
     unmet_by_arm: list = field(default_factory=list)
+    #: What the run's reference source logged, by name, one row per step
+    #: (:meth:`~masterhelper.sim.reference_source.ReferenceSource.arrays`: online time
+    #: scaling's ``time_scaling/s``, ``/ds``, ``/dds``); empty for a planned reference.
+    timing: dict = field(default_factory=dict)
 
 
 class Recorder:
