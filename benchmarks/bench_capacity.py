@@ -10,13 +10,15 @@ Times ``masterhelper capacity SCENARIO`` against ``masterhelper run SCENARIO
   median of ``--repeats``.
 
 ``--every-step`` times capacity with every allocator step made (the affine table
-of ``app/capacity_affine.py`` off), for comparison. Outputs go to a temporary
-folder; ``uptime`` is printed with the numbers (the machine is shared).
+of ``app/capacity_affine.py`` off), ``--reference`` with the ``qp`` allocator's
+Python reference instead of its compiled split (``control.options.qp.reference =
+true``), for comparison. Outputs go to a temporary folder; ``uptime`` is printed
+with the numbers (the machine is shared).
 
 Usage::
 
     python benchmarks/bench_capacity.py [--scenario ur5_pair_box] [--repeats 3]
-        [--no-commands] [--every-step] [--json out.json]
+        [--no-commands] [--every-step] [--reference] [--json out.json]
 """
 
 from __future__ import annotations
@@ -62,6 +64,8 @@ def bench(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-commands", action="store_true", help="skip the two-command timing")
     ap.add_argument("--every-step", action="store_true",
                     help="capacity with every step made (Evaluator.AFFINE off)")
+    ap.add_argument("--reference", action="store_true",
+                    help="capacity with the Python qp reference (control.options.qp.reference)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     if args.every_step and not args.no_commands:
@@ -69,9 +73,10 @@ def bench(argv: list[str] | None = None) -> int:
     Evaluator.AFFINE = not args.every_step
     tmp = Path(tempfile.mkdtemp(prefix="bench-capacity-"))
     count = iter(range(10 ** 6))
+    extra = ["--set", "control.options.qp.reference=true"] if args.reference else []
 
     def cap_argv():
-        return ["capacity", args.scenario, "--out", str(tmp / f"c{next(count)}")]
+        return ["capacity", args.scenario, "--out", str(tmp / f"c{next(count)}"), *extra]
 
     def run_argv():
         return ["run", args.scenario, "--no-plots", "--no-replay",
@@ -88,6 +93,7 @@ def bench(argv: list[str] | None = None) -> int:
     med = {k: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v))
            for k, v in rows.items()}
     out = {"scenario": args.scenario, "every_step": args.every_step,
+           "reference": args.reference,
            "in_process": {k: {"wall_s": w, "cpu_s": c} for k, (w, c) in med.items()},
            "in_process_ratio_wall": med["capacity"][0] / med["run"][0],
            "in_process_ratio_cpu": med["capacity"][1] / med["run"][1]}

@@ -232,19 +232,21 @@ def test_shared_kinematics_and_flat_steps_give_the_same_capacity(ur5_short, allo
     np.testing.assert_array_equal(fast.margins, plain.margins)
 
 
-def test_a_qp_step_after_reset_does_not_depend_on_the_steps_before():
+@pytest.mark.parametrize("reference", [True, False])
+def test_a_qp_step_after_reset_does_not_depend_on_the_steps_before(reference):
     """Capacity's steps are history-free: after ``reset`` the QP allocator's step equals
-    a fresh controller's. This sequence, from a capacity search near the QP's capacity
-    on ur5_pair_box, changed instant 136's torques by 80 N m (and made it fail) while
-    ``reset`` re-initialised the old PROX-QP object, which kept its previous result
-    and proximal parameters."""
+    a fresh controller's, the Python reference's and the compiled one's alike. This
+    sequence, from a capacity search near the QP's capacity on ur5_pair_box, changed
+    instant 136's torques by 80 N m (and made it fail) while ``reset`` re-initialised
+    the old PROX-QP object, which kept its previous result and proximal parameters."""
     from masterhelper.app.capacity_eval import Evaluator
 
-    sc = load("ur5_pair_box")
+    sc = load("ur5_pair_box", {"control.options.qp.reference": reference})
     ev = Evaluator(sc, reference_for(sc), "qp")
     mass = 80.12720860462008
     fresh = ev.step(ev.controller(mass), 136)
     ctrl = ev.controller(mass)
+    assert (type(ctrl).__name__ == "QPController") == reference
     for k in (75, 60, 24, 45, 1899, 1854, 1613, 1312, 0, 15, 30, 45):
         try:
             ev.step(ctrl, k)
