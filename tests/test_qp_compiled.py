@@ -9,12 +9,14 @@ reference and off it (feedback nonzero), cold-started each step as capacity
 does and warm-started as a simulation does, at masses from light through the
 QP's capacity to far beyond it. Every step is compared, near infeasibility
 included: a reset makes both sides solve on a new PROX-QP object, so neither
-depends on the steps before it. A routed step is the reference's own, so the
-test counts them: every failed main QP is routed (the relaxed QP is the
+depends on the steps before it. A routed step is the reference's own; the test
+counts them: every failed main QP is routed (the relaxed QP is the
 reference's), and a step whose polish the kernel does not keep ("unpolished":
-near infeasibility, mostly a KKT system with LU's reciprocal condition below
-1e-8, which numpy's solve still takes) is the reference's and is compared too. Saturation flags are compared away from the limits: a QP puts
-torques on a limit, where round-off decides the clip's exact comparison.
+near infeasibility, where the reference's polish is mostly kept: likely the
+kernel's guard on LU's reciprocal condition, 1e-8, which numpy's solve lacks)
+is the reference's and is compared too.
+Saturation flags are compared away from the limits: a QP puts torques on a
+limit, where round-off decides the clip's exact comparison.
 """
 
 from __future__ import annotations
