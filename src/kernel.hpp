@@ -105,5 +105,6 @@ void register_cascade(nb::module_ &m);
 void register_run_loop(nb::module_ &m);
 void register_floor(nb::module_ &m);
 void register_path(nb::module_ &m);  // path.cpp
+void register_qp_allocator(nb::module_ &m);
 
 }  // namespace mh
