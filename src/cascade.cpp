@@ -41,6 +41,13 @@ using Matrix6x = Data::Matrix6x;
 // Task-space matrices: at most 6 x 6 (planar 3, spatial 6), no heap.
 using SmallMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 6, 6>;
 using BoolVec = Eigen::Matrix<bool, Eigen::Dynamic, 1>;
+// The spatial square case (6 task rows, 6 joints: a UR5's), fixed-size views of
+// the arm's dynamic-size buffers, so that Eigen unrolls its products.
+using Matrix6 = Eigen::Matrix<double, 6, 6>;
+using Vector6 = Eigen::Matrix<double, 6, 1>;
+using Map6 = Eigen::Map<const Matrix6>;
+using MapV6 = Eigen::Map<Vector6>;
+using MapCV6 = Eigen::Map<const Vector6>;
 
 //: Condition numbers up to this one are taken from the eigenvalues of the
 //: Jacobian's Gram matrix (relative round-off ~ eps cond^2 <= 2e-12); larger
@@ -72,6 +79,14 @@ struct LocalJacobianStep : pinocchio::fusion::JointUnaryVisitorBase<LocalJacobia
   }
 };
 
+// The inverse of a 6 x 6 matrix from its LU factors, one column at a time: each
+// column is a fixed-size vector solve, which Eigen unrolls completely (its
+// inverse() takes the blocked matrix-solve path, several times dearer at 6 x 6).
+template <typename LU>
+void inverse_by_columns(const LU &lu, Matrix6 &inv) {
+  for (int c = 0; c < 6; ++c) inv.col(c) = lu.solve(Vector6::Unit(c));
+}
+
 struct ArmKernel {
   Model model;
   Data data, rate_data;
@@ -79,6 +94,7 @@ struct ArmKernel {
   pinocchio::FrameIndex frame_id = 0;
   pinocchio::JointIndex joint_id = 0;
   bool mimic = false, identity_map = true;
+  bool six = false;  // nv == dim == 6: the fixed-size products
   int nq = 0, nv = 0, q_off = 0, v_off = 0, j_off = 0;
   VectorXd limit_qp;  // the projector's limits: inf -> 1e20
 
@@ -86,6 +102,7 @@ struct ArmKernel {
   VectorXd q, v, dq, a, own;
   Matrix6x J6, dJ6;
   MatrixXd J, J_held;  // task rows (dim, nv); J_held: predicted over the squeeze's hold
+  SmallMatrix chain;   // spec.chain, (dim, dim) (0 x 0 for the last arm)
   // Per pass: the cascade's outputs for this arm.
   VectorXd help, required, limited_required, clipped, tau, deficit, untransmitted, tmp, extra;
   BoolVec saturated;
@@ -100,9 +117,13 @@ struct ArmKernel {
   Eigen::PartialPivLU<SmallMatrix> lu;
   SmallMatrix inverse;
   // The spatial square case (6 x 6, a UR5's), fixed-size: the common hand-on.
-  Eigen::PartialPivLU<Eigen::Matrix<double, 6, 6>> lu6;
-  Eigen::Matrix<double, 6, 6> J6x6, inverse6;
-  Eigen::Matrix<double, 6, 1> f6;
+  Eigen::PartialPivLU<Matrix6> lu6;
+  Matrix6 inverse6;
+  Vector6 f6;
+  // The last certified Jacobian (see Cascade::certified): J_ref and a lower bound
+  // on its smallest singular value, 1 / |J_ref^-1|_F (0: none yet).
+  Matrix6 J_ref;
+  double sigma_ref = 0.0;
   Projector projector{1, 1};
   ProjectionResult projection;
 };
@@ -131,6 +152,8 @@ class Cascade {
     }
     dim_ = static_cast<int>(rows_.size());
     if (dim_ < 1 || dim_ > 6) throw std::invalid_argument("rows: 1 to 6 task rows expected");
+    all_rows_ = dim_ == 6;
+    for (int r = 0; r < dim_; ++r) all_rows_ = all_rows_ && rows_[r] == r;
 
     arms_.resize(m);
     int q_off = 0, v_off = 0, j_off = 0;
@@ -171,6 +194,8 @@ class Cascade {
       if (last && s.chain.size() != 0)
         throw std::invalid_argument(who + ".chain: the last arm hands nothing on (empty)");
       arm.identity_map = s.limit_map.isIdentity(0.0) && s.limit_map_inv.isIdentity(0.0);
+      arm.chain = s.chain;
+      arm.six = n == 6 && dim_ == 6;
       arm.limit_qp = s.limit.unaryExpr([](double x) { return std::isfinite(x) ? x : 1e20; });
       for (VectorXd *x : {&arm.v, &arm.dq, &arm.a, &arm.own, &arm.help, &arm.required,
                           &arm.limited_required, &arm.clipped, &arm.tau, &arm.deficit,
@@ -324,7 +349,10 @@ class Cascade {
         LocalJacobianStep::run(arm.model.joints[j], arm.data.joints[j],
                                LocalJacobianStep::ArgsType(arm.model, arm.data, arm.J6));
     }
-    for (int r = 0; r < dim_; ++r) arm.J.row(r) = arm.J6.row(rows_[r]);
+    if (all_rows_)
+      arm.J = arm.J6;
+    else
+      for (int r = 0; r < dim_; ++r) arm.J.row(r) = arm.J6.row(rows_[r]);
   }
 
   // MasterHelperController.cascade: every arm's clip (or projection) and hand-on,
@@ -334,8 +362,11 @@ class Cascade {
     const ArmKernel *prev = nullptr;
     for (size_t i = 0; i < m; ++i) {
       ArmKernel &arm = arms_[i];
-      if (prev != nullptr)
-        arm.help.noalias() = arm.J.transpose() * prev->handed;
+      if (prev != nullptr && arm.six)
+        MapV6(arm.help.data()).noalias() =
+            Map6(arm.J.data()).transpose() * MapCV6(prev->handed.data());
+      else if (prev != nullptr)
+        arm.help.noalias() = arm.J.transpose().lazyProduct(prev->handed);
       else
         arm.help.setZero();
       arm.required = arm.own + arm.help;
@@ -351,7 +382,7 @@ class Cascade {
           arm.deficit = p.deficit;
           arm.saturated = p.saturated;
           arm.f = p.f;
-          arm.handed.noalias() = arm.spec.chain * arm.f;
+          hand_on(arm);
           arm.untransmitted.setZero();
           if (with_condition) arm.cond = condition_number(arm);
           prev = &arm;
@@ -367,11 +398,31 @@ class Cascade {
         prev = nullptr;
       } else {
         if (!transmit(arm)) return kIllConditioned;
-        arm.handed.noalias() = arm.spec.chain * arm.f;
+        hand_on(arm);
         prev = &arm;
       }
     }
     return kDone;
+  }
+
+  // handed = chain f (the wrench the next arm is asked for).
+  static void hand_on(ArmKernel &arm) {
+    if (arm.six && arm.chain.size() == 36)
+      MapV6(arm.handed.data()).noalias() = Map6(arm.chain.data()) * MapCV6(arm.f.data());
+    else
+      arm.handed.noalias() = arm.chain.lazyProduct(arm.f);
+  }
+
+  // cond(J) <= limit, certified without a decomposition from the last Jacobian
+  // whose bound |J|_F |J^-1|_F was computed: sigma_min(J) >= sigma_min(J_ref) -
+  // |J - J_ref|_2 (Weyl) >= 1 / |J_ref^-1|_F - |J - J_ref|_F, and sigma_max(J) <=
+  // |J|_F. Along a run J moves little between control steps, so the 6 x 6
+  // inverse is recomputed only when J has moved by a good part of sigma_min.
+  // The margin covers the bounds' own round-off (~eps cond relative).
+  static bool certified(const ArmKernel &arm, const Map6 &J, double limit) {
+    if (!(arm.sigma_ref > 0.0)) return false;
+    const double gap = arm.sigma_ref - (J - arm.J_ref).norm();
+    return gap > 0.0 && J.norm() <= (1.0 - 1e-9) * limit * gap;
   }
 
   void write_outputs() {
@@ -396,7 +447,7 @@ class Cascade {
     if (arm.identity_map)
       arm.tmp = arm.required;
     else
-      arm.tmp.noalias() = arm.spec.limit_map * arm.required;
+      arm.tmp.noalias() = arm.spec.limit_map.lazyProduct(arm.required);
     return (arm.tmp.array().abs() > arm.spec.limit.array()).any();
   }
 
@@ -413,7 +464,7 @@ class Cascade {
     if (arm.identity_map)
       arm.limited_required = arm.required;
     else
-      arm.limited_required.noalias() = s.limit_map * arm.required;
+      arm.limited_required.noalias() = s.limit_map.lazyProduct(arm.required);
     for (int j = 0; j < n; ++j) {
       const double x = arm.limited_required[j], lim = s.limit[j];
       const double c = std::min(std::max(x, -lim), lim);
@@ -423,7 +474,7 @@ class Cascade {
     if (arm.identity_map)
       arm.tau = arm.clipped;
     else
-      arm.tau.noalias() = s.limit_map_inv * arm.clipped;
+      arm.tau.noalias() = s.limit_map_inv.lazyProduct(arm.clipped);
     arm.deficit = arm.required - arm.tau;
   }
 
@@ -487,25 +538,34 @@ class Cascade {
                                   .matrix();
     } else if (dim_ == 6) {
       const double limit = std::min(kLuCondition, max_condition_);
-      arm.J6x6 = arm.J;
-      arm.lu6.compute(arm.J6x6.transpose());
-      if (!(arm.cond <= limit)) {  // as lu_accurate, fixed-size
+      const Map6 J(arm.J.data());
+      arm.lu6.compute(J.transpose());
+      // As lu_accurate, fixed-size, with the bound certified from the last one
+      // where it can be.
+      if (!(arm.cond <= limit) && (!std::isnan(arm.cond) || !certified(arm, J, limit))) {
         if (!std::isnan(arm.cond)) return false;
-        arm.inverse6 = arm.lu6.inverse();
-        if (!(arm.J6x6.norm() * arm.inverse6.norm() <= limit)) {
+        inverse_by_columns(arm.lu6, arm.inverse6);
+        const double inverse_norm = arm.inverse6.norm();
+        if (J.norm() * inverse_norm <= limit) {
+          arm.J_ref = J;
+          arm.sigma_ref = 1.0 / inverse_norm;
+        } else {
           arm.cond = condition_number(arm);
           if (!(arm.cond <= limit)) return false;
         }
       }
-      arm.f6 = arm.lu6.solve(Eigen::Matrix<double, 6, 1>(arm.deficit));
+      arm.f6 = arm.lu6.solve(MapCV6(arm.deficit.data()));
       arm.f = arm.f6;
+      MapV6(arm.untransmitted.data()) = MapCV6(arm.deficit.data());
+      MapV6(arm.untransmitted.data()).noalias() -= J.transpose() * arm.f6;
+      return true;
     } else {
       arm.lu.compute(arm.J.transpose());
       if (!lu_accurate(arm, arm.J, std::min(kLuCondition, max_condition_))) return false;
       arm.f = arm.lu.solve(arm.deficit);
     }
     arm.untransmitted = arm.deficit;
-    arm.untransmitted.noalias() -= arm.J.transpose() * arm.f;
+    arm.untransmitted.noalias() -= arm.J.transpose().lazyProduct(arm.f);
     return true;
   }
 
@@ -662,6 +722,7 @@ class Cascade {
   std::vector<ArmKernel> arms_;
   std::vector<int> rows_;
   int dim_ = 6, nq_ = 0, nv_ = 0, nj_ = 0;
+  bool all_rows_ = false;  // rows_ = 0..5: J is J6
   double max_condition_;
   bool master_only_;
   bool squeeze_ = false;

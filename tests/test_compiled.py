@@ -200,6 +200,37 @@ def test_ill_conditioned_hand_ons_are_routed_and_the_rest_compiled():
     assert seen[(0.8, 0.0)][0] == "" and seen[(0.8, 0.0)][2] > 1e4
 
 
+@pytest.mark.parametrize("max_condition", [1e6, 30.0])
+def test_hand_on_bound_kept_between_steps_follows_a_sweep_through_a_singularity(max_condition):
+    """The kernel certifies cond(J) <= min(1e4, max_condition) from the last
+    Jacobian it bounded (Weyl's inequality), so one controller stepped along a
+    sweep into the master's wrist singularity and back must still route exactly
+    the steps whose cond (the reference's SVD) is past the limit, and compute
+    every other one compiled, equal to the reference."""
+    rng = np.random.default_rng(11)
+    team = random_team(rng, 2, limits=[0.05 * UR5_LIMIT, None], mass=30.0)
+    ref, comp = pair(team, max_condition=max_condition)
+    limit = min(1e4, max_condition)
+    q, v, q_d, v_d, a_d = random_state(rng, team)
+    q[0] = np.array([0.3, -1.2, 1.8, -0.6, 0.8, 0.0])  # cond(J) ~ 10 at q5 = 0.8
+    wrist = np.geomspace(0.8, 1e-7, 40)
+    routed = []
+    for q5 in np.concatenate([wrist, wrist[::-1]]):
+        q[0][4] = q5
+        expected = ref.compute(q, v, q_d, v_d, a_d)
+        actual = comp.compute(q, v, q_d, v_d, a_d)
+        assert expected.arms[0].saturated.any()
+        cond = expected.arms[0].condition
+        if cond > limit * (1 + 1e-9):
+            assert comp.out.routed == "ill-conditioned", (q5, cond)
+        elif cond < limit * (1 - 1e-9):
+            assert comp.out.compiled, (q5, cond, comp.out.routed)
+        assert_same(expected, actual)
+        routed.append(not comp.out.compiled)
+    # The sweep crosses the limit both ways: some steps routed, some compiled.
+    assert min(sum(routed), len(routed) - sum(routed)) >= 4, routed
+
+
 # ------------------------------------------------- Panda, planar, scenarios
 @pytest.fixture(scope="module")
 def panda():
