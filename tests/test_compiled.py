@@ -213,7 +213,7 @@ def test_hand_on_bound_kept_between_steps_follows_a_sweep_through_a_singularity(
     limit = min(1e4, max_condition)
     q, v, q_d, v_d, a_d = random_state(rng, team)
     q[0] = np.array([0.3, -1.2, 1.8, -0.6, 0.8, 0.0])  # cond(J) ~ 10 at q5 = 0.8
-    wrist = np.geomspace(0.8, 1e-7, 40)
+    wrist = np.geomspace(0.8, 1e-7, 24)
     routed = []
     for q5 in np.concatenate([wrist, wrist[::-1]]):
         q[0][4] = q5

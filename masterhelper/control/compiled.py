@@ -70,6 +70,9 @@ from .state import ReferenceSample, TeamState
 from .step import Step
 
 _DONE = _cascade.DONE
+#: The dtype of a flat state array passed on as it is (compared by identity: the
+#: cheap check of :meth:`CompiledCascade._flat`'s fast path).
+_FLOAT64 = np.dtype(np.float64)
 _ROUTED = {_cascade.PROJECTION: "projection", _cascade.ILL_CONDITIONED: "ill-conditioned",
            _cascade.SQUEEZE: "squeeze"}
 def arm_spec(model, arm, kp: float, kd: float, chain: np.ndarray | None,
@@ -263,10 +266,10 @@ class CompiledCascade(MasterHelperController):
     # -------------------------------------------------------------- internals
     @staticmethod
     def _flat(x, n: int) -> np.ndarray:
-        if type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64 \
+        if type(x) is np.ndarray and x.dtype is _FLOAT64 and x.shape == (n,) \
                 and x.flags.c_contiguous:
-            arr = x
-        elif isinstance(x, np.ndarray) and x.ndim == 1:
+            return x
+        if isinstance(x, np.ndarray) and x.ndim == 1:
             arr = np.ascontiguousarray(x, float)
         else:
             arr = np.ascontiguousarray(np.concatenate([np.asarray(p, float).reshape(-1)
