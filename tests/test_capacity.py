@@ -189,11 +189,18 @@ def test_capacity_is_the_interval_from_the_lightest_mass():
         assert ev.check(float(m), range(n)) is None
 
 
+class _SharedEvaluator(cap.Evaluator):
+    """The evaluator with shared kinematics and flat steps, every step made."""
+
+    AFFINE = False
+
+
 class _PlainEvaluator(cap.Evaluator):
     """The evaluator as it was before sharing: a new TeamState per step, per-arm lists
-    for every allocator, torques read from the per-arm steps."""
+    for every allocator, torques read from the per-arm steps, every step made."""
 
     steps = 0
+    AFFINE = False
 
     def step(self, ctrl, k):
         _PlainEvaluator.steps += 1
@@ -214,6 +221,8 @@ def test_shared_kinematics_and_flat_steps_give_the_same_capacity(ur5_short, allo
                                                                  monkeypatch):
     sc, ref = ur5_short
     sample = cap.subsample(len(ref.times), 40)  # a lean search: the same for both
+    # Every step made on both sides (the affine table is test_capacity_affine.py's).
+    monkeypatch.setattr("masterhelper.app.capacity_search.Evaluator", _SharedEvaluator)
     fast = cap.capacity(sc, ref, allocator, tolerance=1e-2, sample=list(sample))
     monkeypatch.setattr("masterhelper.app.capacity_search.Evaluator", _PlainEvaluator)
     plain = cap.capacity(sc, ref, allocator, tolerance=1e-2, sample=list(sample))
@@ -221,3 +230,26 @@ def test_shared_kinematics_and_flat_steps_give_the_same_capacity(ur5_short, allo
     assert fast.max_payload_kg == plain.max_payload_kg and fast.evaluations == plain.evaluations
     assert fast.limiting == plain.limiting
     np.testing.assert_array_equal(fast.margins, plain.margins)
+
+
+def test_a_qp_step_after_reset_does_not_depend_on_the_steps_before():
+    """Capacity's steps are history-free: after ``reset`` the QP allocator's step equals
+    a fresh controller's. This sequence, from a capacity search near the QP's capacity
+    on ur5_pair_box, changed instant 136's torques by 80 N m (and made it fail) while
+    ``reset`` re-initialised the old PROX-QP object, which kept its previous result
+    and proximal parameters."""
+    from masterhelper.app.capacity_eval import Evaluator
+
+    sc = load("ur5_pair_box")
+    ev = Evaluator(sc, reference_for(sc), "qp")
+    mass = 80.12720860462008
+    fresh = ev.step(ev.controller(mass), 136)
+    ctrl = ev.controller(mass)
+    for k in (75, 60, 24, 45, 1899, 1854, 1613, 1312, 0, 15, 30, 45):
+        try:
+            ev.step(ctrl, k)
+        except Exception:  # an infeasible step is history too
+            pass
+    after = ev.step(ctrl, 136)
+    for a, b in zip(after.torques, fresh.torques):
+        np.testing.assert_array_equal(a, b)
