@@ -32,21 +32,27 @@ struct Chain {
 };
 
 // integrators.project: `iterations` Gauss-Newton steps on log6(c1Mc2) = 0 in the
-// kinetic-energy metric, then the velocity's constraint-violating part removed.
+// kinetic-energy metric, then the velocity's constraint-violating part removed,
+// by solves with Pinocchio's factorization of the KKT matrix [[-mu I, J], [J^T, M]]
+// (mu = `regularization`); J before the last step where the task rows' residual
+// there was at most `tolerance`. Leaves data's placements and the constraint
+// datas at the result.
 class ClosureProjector {
  public:
-  ClosureProjector(Chain &c, std::vector<int> rows, int iterations);
+  ClosureProjector(Chain &c, std::vector<int> rows, int iterations, double tolerance,
+                   double regularization);
   void project(VectorXd &q, VectorXd &v);
 
  private:
-  void closure(const VectorXd &q);
+  // integrators.closure_residual: r6_ from data's placements (constraint datas updated).
+  void residual();
 
   Chain &c_;
   std::vector<int> rows_;
   int iterations_;
-  MatrixXd M_, J6_, J_, WJt_, S_;
-  Eigen::LLT<MatrixXd> llt_, s_llt_;
-  VectorXd r6_, r_, dq_, Jv_, q_next_;
+  double tolerance_, regularization_;
+  pinocchio::ConstraintCholeskyDecompositionTpl<double, 0> kkt_;
+  VectorXd r6_, rhs_, q_next_;
 };
 
 // integrators.rk_substeps: projected explicit Runge-Kutta steps of tableau (A, b)
@@ -55,9 +61,10 @@ class RkStepper {
  public:
   RkStepper(Chain &c, const MatrixXd &A, const VectorXd &b, std::vector<int> rows,
             std::vector<int> arms, double viscous, double coulomb, double velocity_scale,
-            int iterations);
+            int iterations, double tolerance, double regularization);
   // n steps of size h from (q, v) under the held tau; q, v updated in place,
-  // lambda_mean set to the b-weighted mean of lambda_c, (6 n_constraints,).
+  // lambda_mean set to the b-weighted mean of lambda_c, (6 n_constraints,); data's
+  // placements and the constraint datas left at the new q.
   void run(VectorXd &q, VectorXd &v, const VectorXd &tau, double h, int n,
            VectorXd &lambda_mean);
 

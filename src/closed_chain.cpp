@@ -9,15 +9,19 @@
 // Both run on the pin.Model / pin.Data / constraint objects created in Python
 // (taken through the pin wheel's own boost::python converters) and leave them as
 // the Python specification leaves them. All dynamics and spatial algebra come
-// from Pinocchio: constraintDynamics, integrate, dDifference, crba,
-// computeJointJacobians, the constraints' calc/jacobian, log6.
+// from Pinocchio: constraintDynamics, integrate, dDifference, crba (WORLD
+// convention: with the joint Jacobians), computeJointJacobians, forwardKinematics,
+// the constraints' calc, log6, and the projection's KKT solves with
+// ConstraintCholeskyDecomposition.
 
 // Pinocchio first: it sets the Boost.MPL limits that boost::python then uses.
 #include <pinocchio/fwd.hpp>
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/constraint-cholesky.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/proximal.hpp>
 #include <pinocchio/multibody/data.hpp>
 #include <pinocchio/multibody/model.hpp>
@@ -34,6 +38,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -73,53 +78,58 @@ void euler_substeps(Chain &c, VectorXd &q, VectorXd &v, const VectorXd &tau, dou
   lambda_mean /= double(n);
 }
 
-ClosureProjector::ClosureProjector(Chain &c, std::vector<int> rows, int iterations)
-    : c_(c), rows_(std::move(rows)), iterations_(iterations) {
-  const Eigen::Index nv = c.model.nv, nc = static_cast<Eigen::Index>(rows_.size());
-  J6_.setZero(6 * c.cmodels.size(), nv);
-  J_.setZero(nc, nv);
-  r_.setZero(nc);
-  WJt_.setZero(nv, nc);
-  q_next_.setZero(c.model.nq);
+ClosureProjector::ClosureProjector(Chain &c, std::vector<int> rows, int iterations,
+                                   double tolerance, double regularization)
+    : c_(c), rows_(std::move(rows)), iterations_(iterations), tolerance_(tolerance),
+      regularization_(regularization), kkt_(c.model, c.data, c.cmodels, c.cdatas) {
+  if (!(tolerance >= 0.0)) throw std::invalid_argument("tolerance: >= 0 expected");
+  if (!(regularization > 0.0)) throw std::invalid_argument("regularization: > 0 expected");
   r6_.setZero(6 * c.cmodels.size());
+  rhs_.setZero(r6_.size() + c.model.nv);
+  q_next_.setZero(c.model.nq);
 }
 
 void ClosureProjector::project(VectorXd &q, VectorXd &v) {
   const Model &model = c_.model;
   Data &data = c_.data;
-  const MatrixXd &M_upper = pinocchio::crba(model, data, q);
-  M_ = M_upper;
-  M_.triangularView<Eigen::StrictlyLower>() = M_.transpose();
-  llt_.compute(M_);
-  if (llt_.info() != Eigen::Success)
-    throw std::runtime_error("project: the mass matrix is not positive definite");
-  for (int it = 0; it <= iterations_; ++it) {
-    closure(q);
-    WJt_ = llt_.solve(J_.transpose());
-    S_.noalias() = J_ * WJt_;
-    s_llt_.compute(S_);
-    if (it == iterations_) break;
-    dq_.noalias() = WJt_ * s_llt_.solve(r_);
-    pinocchio::integrate(model, q, dq_, q_next_);
+  const Eigen::Index nc = r6_.size(), nv = model.nv;
+  // The mass matrix, and with it (WORLD convention) the placements and joint
+  // Jacobians at q that the residual and the factorization read.
+  pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+  residual();
+  kkt_.compute(model, data, c_.cmodels, c_.cdatas, regularization_);
+  bool at_q = true;  // whether data's kinematics (and kkt_) are at the current q
+  for (int it = 0; it < iterations_; ++it) {
+    rhs_.head(nc) = r6_;
+    rhs_.tail(nv).setZero();
+    kkt_.solveInPlace(rhs_);  // (., W J^T S^-1 r)
+    pinocchio::integrate(model, q, rhs_.tail(nv), q_next_);
     q.swap(q_next_);
+    at_q = false;
+    double task = 0.0;
+    for (int i : rows_) task = std::max(task, std::abs(r6_[i]));
+    if (it == iterations_ - 1 && task <= tolerance_) break;
+    pinocchio::computeJointJacobians(model, data, q);
+    residual();
+    kkt_.compute(model, data, c_.cmodels, c_.cdatas, regularization_);  // data.M: still M(q0)
+    at_q = true;
   }
-  Jv_.noalias() = J_ * v;
-  v.noalias() -= WJt_ * s_llt_.solve(Jv_);
+  rhs_.head(nc).setZero();
+  rhs_.tail(nv).noalias() = data.M.selfadjointView<Eigen::Upper>() * v;
+  kkt_.solveInPlace(rhs_);  // (., v - W J^T S^-1 J v)
+  v = rhs_.tail(nv);
+  if (!at_q) {  // the placements and c1Mc2 at the result
+    pinocchio::forwardKinematics(model, data, q);
+    for (size_t k = 0; k < c_.cmodels.size(); ++k) c_.cmodels[k].calc(model, data, c_.cdatas[k]);
+  }
 }
 
-void ClosureProjector::closure(const VectorXd &q) {
+void ClosureProjector::residual() {
   const Model &model = c_.model;
   Data &data = c_.data;
-  pinocchio::computeJointJacobians(model, data, q);
   for (size_t k = 0; k < c_.cmodels.size(); ++k) {
     c_.cmodels[k].calc(model, data, c_.cdatas[k]);
     r6_.segment<6>(6 * k) = pinocchio::log6(c_.cdatas[k].c1Mc2).toVector();
-  }
-  J6_.setZero();
-  pinocchio::getConstraintsJacobian(model, data, c_.cmodels, c_.cdatas, J6_);
-  for (size_t i = 0; i < rows_.size(); ++i) {
-    r_[i] = r6_[rows_[i]];
-    J_.row(i) = J6_.row(rows_[i]);
   }
 }
 
@@ -137,10 +147,11 @@ std::vector<int> checked_indices(const InIndex &idx, int64_t size, const char *w
 
 RkStepper::RkStepper(Chain &c, const MatrixXd &A, const VectorXd &b, std::vector<int> rows,
                      std::vector<int> arms, double viscous, double coulomb,
-                     double velocity_scale, int iterations)
+                     double velocity_scale, int iterations, double tolerance,
+                     double regularization)
     : c_(c), A_(A), b_(b), arms_(std::move(arms)), viscous_(viscous), coulomb_(coulomb),
       velocity_scale_(velocity_scale), frictional_(viscous > 0.0 || coulomb > 0.0),
-      projector_(c, std::move(rows), iterations) {
+      projector_(c, std::move(rows), iterations, tolerance, regularization) {
   const Eigen::Index s = b.size();
   if (s < 1 || A.rows() != s || A.cols() != s)
     throw std::invalid_argument("A, b: a tableau of s stages needs A (s, s) and b (s,)");
@@ -255,8 +266,8 @@ void rk_substeps(nb::handle model_h, nb::handle data_h, nb::handle constraints_h
                  nb::handle constraint_datas_h, nb::handle settings_h, InVec q_in, InVec v_in,
                  InVec tau_in, double h, int n, InMatrix A_in, InVec b_in, InIndex rows,
                  InIndex arms_in, double viscous, double coulomb, double velocity_scale,
-                 int iterations, OutVec q_out, OutVec v_out,
-                 OutVec lambda_mean) {
+                 int iterations, double tolerance, double regularization, OutVec q_out,
+                 OutVec v_out, OutVec lambda_mean) {
   Chain c(model_h, data_h, constraints_h, constraint_datas_h, settings_h);
   check_state(c, q_in, v_in, tau_in, q_out, v_out, lambda_mean, n);
   const Eigen::Index nq = c.model.nq, nv = c.model.nv;
@@ -270,7 +281,7 @@ void rk_substeps(nb::handle model_h, nb::handle data_h, nb::handle constraints_h
   mh::RkStepper stepper(c, A, b,
                         mh::checked_indices(rows, 6 * int64_t(c.cmodels.size()), "rows"),
                         mh::checked_indices(arms_in, nv, "arms"), viscous, coulomb,
-                        velocity_scale, iterations);
+                        velocity_scale, iterations, tolerance, regularization);
   VectorXd q = Eigen::Map<const VectorXd>(q_in.data(), nq);
   VectorXd v = Eigen::Map<const VectorXd>(v_in.data(), nv);
   const VectorXd tau = Eigen::Map<const VectorXd>(tau_in.data(), nv);
@@ -294,8 +305,8 @@ void register_closed_chain(nb::module_ &mod) {
           nb::arg("constraints"), nb::arg("constraint_datas"), nb::arg("settings"), nb::arg("q"),
           nb::arg("v"), nb::arg("tau"), nb::arg("h"), nb::arg("n"), nb::arg("A"), nb::arg("b"),
           nb::arg("rows"), nb::arg("arms"), nb::arg("viscous"), nb::arg("coulomb"),
-          nb::arg("velocity_scale"), nb::arg("iterations"),
-          nb::arg("q_out").noconvert(), nb::arg("v_out").noconvert(),
+          nb::arg("velocity_scale"), nb::arg("iterations"), nb::arg("tolerance"),
+          nb::arg("regularization"), nb::arg("q_out").noconvert(), nb::arg("v_out").noconvert(),
           nb::arg("lambda_mean").noconvert(),
           "The closed chain's projected Runge-Kutta steps for one control period "
           "(masterhelper.sim.integrators.rk_substeps).");

@@ -44,7 +44,8 @@ class RunLoop {
           nb::handle constraints, nb::handle constraint_datas, nb::handle settings,
           int64_t object_joint, InIndex task_rows, nb::dict arrays, bool runge_kutta,
           InMatrix A, InVec b, InIndex closure_rows, InIndex arm_velocities, double viscous,
-          double coulomb, double velocity_scale, int iterations, double h, int periods,
+          double coulomb, double velocity_scale, int iterations, double tolerance,
+          double regularization, double h, int periods,
           double max_residual, bool squeezed, double hold)
       : cascade_(std::move(cascade)), route_(std::move(route)),
         chain_(model, data, constraints, constraint_datas, settings),
@@ -131,7 +132,7 @@ class RunLoop {
           chain_, A_, Eigen::Map<const VectorXd>(b.data(), s),
           checked_indices(closure_rows, 6 * int64_t(m_), "closure_rows"),
           checked_indices(arm_velocities, nv_, "arm_velocities"), viscous, coulomb,
-          velocity_scale, iterations);
+          velocity_scale, iterations, tolerance, regularization);
     }
   }
 
@@ -177,7 +178,8 @@ class RunLoop {
       std::memcpy(q_state_, q_.data(), nq_ * sizeof(double));
       std::memcpy(v_state_, v_.data(), nv_ * sizeof(double));
       if (!q_.head(nqa).allFinite() || !v_.head(nva).allFinite()) return {k, kBadState};
-      pinocchio::forwardKinematics(model, data, q_);
+      if (!runge_kutta_)  // the projection leaves data's placements at q_
+        pinocchio::forwardKinematics(model, data, q_);
       const pinocchio::SE3 pose = data.oMi[object_joint_];
       const double *r = ref_poses_ + (k + 1) * 16;
       Eigen::Matrix3d R;
@@ -283,13 +285,16 @@ void register_run_loop(nb::module_ &mod) {
                       "chunks (masterhelper.sim.compiled_run).")
       .def(nb::init<nb::object, nb::object, nb::handle, nb::handle, nb::handle, nb::handle,
                     nb::handle, int64_t, InIndex, nb::dict, bool, InMatrix, InVec, InIndex,
-                    InIndex, double, double, double, int, double, int, double, bool, double>(),
+                    InIndex, double, double, double, int, double, double, double, int, double,
+                    bool, double>(),
            nb::arg("cascade"), nb::arg("route"), nb::arg("model"), nb::arg("data"),
            nb::arg("constraints"), nb::arg("constraint_datas"), nb::arg("settings"),
            nb::arg("object_joint"), nb::arg("task_rows"), nb::arg("arrays"),
            nb::arg("runge_kutta"), nb::arg("A"), nb::arg("b"), nb::arg("closure_rows"),
            nb::arg("arm_velocities"), nb::arg("viscous"), nb::arg("coulomb"),
-           nb::arg("velocity_scale"), nb::arg("iterations"), nb::arg("h"), nb::arg("periods"),
+           nb::arg("velocity_scale"), nb::arg("iterations"), nb::arg("tolerance"),
+           nb::arg("regularization"), nb::arg("h"),
+           nb::arg("periods"),
            nb::arg("max_residual"), nb::arg("squeezed"), nb::arg("hold"))
       .def("run", &RunLoop::run, nb::arg("k0"), nb::arg("k_end"), nb::arg("seconds"),
            "Steps k0.. until k_end or `seconds` of wall time; returns (next step, stop).")

@@ -21,7 +21,13 @@ from masterhelper.app.runner import controller_for, reference_for
 from masterhelper.control.state import ReferenceSample, TeamState
 from masterhelper.errors import InvalidValue
 from masterhelper.sim import ClosedChain, Simulator, baumgarte_for
-from masterhelper.sim.integrators import TABLEAUS, closure, project, rk_substeps
+from masterhelper.sim.integrators import (
+    PROJECTION_TOLERANCE,
+    TABLEAUS,
+    closure,
+    project,
+    rk_substeps,
+)
 from masterhelper.sim.plant import JointFriction
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -130,6 +136,45 @@ def test_projection_lands_on_the_manifold_and_keeps_admissible_motion(cases):
     q2, v2 = project(chain, q, v)
     assert np.abs(pin.difference(chain.model, q, q2)).max() < 1e-13
     np.testing.assert_allclose(v2, v, rtol=0, atol=1e-12)
+
+
+def test_projection_below_the_tolerance_takes_one_jacobian_pass(cases):
+    """A drift below PROJECTION_TOLERANCE (a step's, ~1e-11 on the paper case): the
+    velocity is projected with the Jacobian at the unprojected configuration, and
+    what that leaves at the projected one is of the order of the drift times |v|;
+    the data are left at the projected configuration all the same."""
+    sc, ref = cases["ur5_pair_box"]
+    chain = ClosedChain(sc.team)
+    q, v = chain.state_on_reference(ref, 10)
+    rng = np.random.default_rng(1)
+    q_off = pin.integrate(chain.model, q, 1e-10 * rng.standard_normal(chain.model.nv))
+    v_off = v + 0.1 * rng.standard_normal(chain.model.nv)
+    r0, J0 = closure(chain, q_off)
+    assert 1e-12 < np.abs(r0).max() <= PROJECTION_TOLERANCE
+    qp, vp = project(chain, q_off, v_off)
+    residuals = chain.constraint_residuals()  # what the data were left at
+    r1, J1 = closure(chain, qp)
+    assert np.abs(r1).max() < 1e-14
+    assert residuals == pytest.approx(chain.constraint_residuals(), rel=1e-6, abs=1e-15)
+    assert np.abs(J0 @ vp).max() < 1e-12  # projected with J at q_off
+    left = np.abs(J1 @ vp).max()
+    assert left < 10 * np.abs(r0).max() * max(1.0, np.abs(v_off).max())
+    # The exact two-pass projection (tolerance 0) differs from it by as little.
+    exact = ClosedChain(sc.team)
+    _, v_exact = _project_exactly(exact, q_off, v_off)
+    np.testing.assert_allclose(vp, v_exact, rtol=0, atol=10 * np.abs(r0).max())
+
+
+def _project_exactly(chain, q, v):
+    """project() with the velocity always at the projected configuration."""
+    M = pin.crba(chain.model, chain.data, q)
+    L = np.linalg.cholesky(M)
+    r, J = closure(chain, q)
+    WJt = np.linalg.solve(L.T, np.linalg.solve(L, J.T))
+    q = pin.integrate(chain.model, q, WJt @ np.linalg.solve(J @ WJt, r))
+    _, J = closure(chain, q)
+    WJt = np.linalg.solve(L.T, np.linalg.solve(L, J.T))
+    return q, v - WJt @ np.linalg.solve(J @ WJt, J @ v)
 
 
 def test_unknown_integrator_is_a_named_error(cases):

@@ -28,6 +28,8 @@ from .integrators import (
     DEFAULT_INTEGRATOR,
     INTEGRATORS,
     PROJECTION_ITERATIONS,
+    PROJECTION_MU,
+    PROJECTION_TOLERANCE,
     TABLEAUS,
     residual_rows,
     rk_substeps,
@@ -121,6 +123,9 @@ class ClosedChain(Plant):
             self.constraint_datas.append(cm.createData())
         pin.initConstraintDynamics(model, self.data, self.constraints, self.constraint_datas)
         self.settings = pin.ProximalSettings(accuracy, mu, max_iter)
+        #: The projection's KKT factorization (:func:`~masterhelper.sim.integrators.project`).
+        self.projection_kkt = pin.ConstraintCholeskyDecomposition(
+            model, self.data, self.constraints, self.constraint_datas)
         #: Indices of the arms' joint velocities in the full vector.
         self.arm_velocities = np.concatenate([np.arange(s.start, s.stop)
                                               for s in self.v_slices])
@@ -329,6 +334,7 @@ class ClosedChain(Plant):
                              np.ascontiguousarray(v, float), np.ascontiguousarray(tau, float),
                              float(h), int(n), self._rk_matrix, self._rk_weights,
                              self._closure_rows, self._arm_velocities, f.viscous, f.coulomb,
-                             f.velocity_scale, PROJECTION_ITERATIONS,
+                             f.velocity_scale, PROJECTION_ITERATIONS, PROJECTION_TOLERANCE,
+                             PROJECTION_MU,
                              q_out, v_out, lam)
         return q_out, v_out, lam

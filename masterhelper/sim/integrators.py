@@ -14,7 +14,13 @@ The drift such a step leaves in the loop closures (of the order of the local
 error) is then removed by projecting onto the constraint manifold in the
 kinetic-energy metric (:func:`project`): Gauss–Newton on the closure residual
 ``log6(c1Mc2)`` with the constraint Jacobian (``pin.getConstraintsJacobian``),
-then the velocity's component that violates ``J v = 0`` is removed.
+then the velocity's component that violates ``J v = 0`` is removed, both by
+solves with Pinocchio's sparse factorization of the KKT matrix. One ``pin.crba``
+in the WORLD convention gives the mass matrix, the kinematics and the joint
+Jacobians that the factorization needs; where the drift is below
+:data:`PROJECTION_TOLERANCE` (every step of the bundled scenarios), the velocity
+is projected with the Jacobian at the unprojected configuration, so that a step
+takes one Jacobian pass instead of two.
 
 These functions are the specification of the compiled step loop
 (``_cascade.rk_substeps``, src/closed_chain.cpp).
@@ -77,6 +83,20 @@ DEFAULT_INTEGRATOR = INTEGRATORS[0]
 #: converges quadratically: one takes a step's drift (~1e-9 at 1 ms) to round-off,
 #: and a larger gap left over shrinks again at the next step.
 PROJECTION_ITERATIONS = 1
+#: Largest closure residual (``max |log6(c1Mc2)|`` on the task rows, [m, rad]) at
+#: which the velocity is projected with the constraint Jacobian at the unprojected
+#: configuration. Above it the Jacobian is taken again at the projected one. The
+#: velocity so projected satisfies ``J(q) v = 0`` at the projected ``q`` up to
+#: about ``|r| |v|`` per unit length of the chain (the Jacobian's change over the
+#: correction ``|dq| ~ |r|``): at most ~1e-9 m/s here; the bundled scenarios' drift
+#: per step is 1e-11 (paper_planar) and 1e-14 (ur5_pair_box). The next step's
+#: projection removes what that leaves in the positions (~1e-12 m per ms).
+PROJECTION_TOLERANCE = 1e-9
+#: Regularisation of the projection's KKT factorization: ``J W J^T + mu I`` [1/kg]
+#: (a planar chain's out-of-plane constraint rows are zero: exactly decoupled, they
+#: take no part in the solution). Of a velocity's violation ``J v`` it leaves
+#: ``mu (J W J^T + mu I)^-1 J v``, ~1e-14 of it.
+PROJECTION_MU = 1e-14
 
 
 def residual_rows(rows: np.ndarray, constraints: int) -> np.ndarray:
@@ -97,42 +117,79 @@ def closure(chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         in the tool frame, ``[linear; angular]``), shape (nc,) [m, rad]; ``J`` the
         constraint Jacobian (LOCAL, tool minus grasp frame), shape (nc, nv).
     """
-    model, data = chain.model, chain.data
-    pin.computeJointJacobians(model, data, q)
-    for cm, cd in zip(chain.constraints, chain.constraint_datas):
-        cm.calc(model, data, cd)
-    r = np.concatenate([pin.log6(cd.c1Mc2).vector for cd in chain.constraint_datas])
-    J = pin.getConstraintsJacobian(model, data, chain.constraints, chain.constraint_datas)
+    pin.computeJointJacobians(chain.model, chain.data, q)
+    return closure_of_kinematics(chain)
+
+
+def closure_of_kinematics(chain) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`closure` at the configuration whose placements (``data.oMi``) and
+    joint Jacobians (``data.J``, WORLD) the chain's data already hold (after
+    ``pin.computeJointJacobians`` or ``pin.crba`` in the WORLD convention)."""
+    r = closure_residual(chain)
+    J = pin.getConstraintsJacobian(chain.model, chain.data, chain.constraints,
+                                   chain.constraint_datas)
     rows = chain.closure_rows
     return r[rows], J[rows]
+
+
+def closure_residual(chain) -> np.ndarray:
+    """``log6(c1Mc2)`` of every constraint, stacked, shape (6 m,) [m, rad], at the
+    placements the chain's data hold (the constraint datas are updated)."""
+    model, data = chain.model, chain.data
+    for cm, cd in zip(chain.constraints, chain.constraint_datas):
+        cm.calc(model, data, cd)
+    return np.concatenate([pin.log6(cd.c1Mc2).vector for cd in chain.constraint_datas])
 
 
 def project(chain, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The state moved onto the constraint manifold, in the kinetic-energy metric.
 
-    Positions: Gauss–Newton on ``r(q) = log6(c1Mc2) = 0``: near closure ``dr = -J dq``,
-    so ``q <- integrate(q, W J^T (J W J^T)^-1 r)`` with ``W = M(q)^-1`` (M at the
-    unprojected q), ``PROJECTION_ITERATIONS`` times. Velocities: ``v <- v - W J^T (J W J^T)^-1 J v``
-    with J at the projected q, so that ``J v = 0``.
+    With ``W = M(q)^-1`` (M at the unprojected q), J the constraint Jacobian and
+    ``S = J W J^T + mu I`` (``mu =`` :data:`PROJECTION_MU`), positions: Gauss–Newton
+    on ``r(q) = log6(c1Mc2) = 0``: near closure ``dr = -J dq``, so
+    ``q <- integrate(q, W J^T S^-1 r)``, ``PROJECTION_ITERATIONS`` times;
+    velocities: ``v <- v - W J^T S^-1 J v``, the M-closest velocity with
+    ``J v = mu S^-1 J v ~ 0``. J is taken at the projected q; or, where the residual
+    before the last Gauss–Newton step was at most :data:`PROJECTION_TOLERANCE`, at
+    the configuration before it (one Jacobian pass saved; ``J v`` at the projected
+    q is then of the order of ``|r| |v|``). Both are solves with Pinocchio's sparse
+    factorization of the KKT matrix ``[[-mu I, J], [J^T, M]]``
+    (``pin.ConstraintCholeskyDecomposition``): ``[r; 0]`` gives ``(., W J^T S^-1 r)``
+    and ``[0; M v]`` gives ``(., v - W J^T S^-1 J v)``.
 
     Args:
-        chain: The closed chain (its data and constraint datas are left at the result).
+        chain: The closed chain (its data's placements and constraint datas are
+            left at the result; ``chain.projection_kkt`` is the factorization).
         q: Full configuration, shape (nq,).
         v: Full velocity, shape (nv,).
 
     Returns:
         ``(q, v)``, new arrays.
     """
-    M = pin.crba(chain.model, chain.data, q)
-    L = np.linalg.cholesky(M)
-    for it in range(PROJECTION_ITERATIONS + 1):
-        r, J = closure(chain, q)
-        WJt = np.linalg.solve(L.T, np.linalg.solve(L, J.T))
-        S = J @ WJt
-        if it == PROJECTION_ITERATIONS:
-            break
-        q = pin.integrate(chain.model, q, WJt @ np.linalg.solve(S, r))
-    return q, v - WJt @ np.linalg.solve(S, J @ v)
+    model, data = chain.model, chain.data
+    constraints, datas, kkt = chain.constraints, chain.constraint_datas, chain.projection_kkt
+    M = pin.crba(model, data, q, pin.Convention.WORLD)  # and the kinematics, data.J at q
+    r = closure_residual(chain)
+    kkt.compute(model, data, constraints, datas, PROJECTION_MU)
+    nc = r.size
+    zeros_v = np.zeros(model.nv)
+    at_q = True  # whether the data's kinematics (and kkt) are at the current q
+    for it in range(PROJECTION_ITERATIONS):
+        q = pin.integrate(model, q, kkt.solve(np.concatenate([r, zeros_v]))[nc:])
+        at_q = False
+        if (it == PROJECTION_ITERATIONS - 1
+                and np.abs(r[chain.closure_rows]).max() <= PROJECTION_TOLERANCE):
+            break  # the velocity with the Jacobian before this step
+        pin.computeJointJacobians(model, data, q)
+        r = closure_residual(chain)
+        kkt.compute(model, data, constraints, datas, PROJECTION_MU)  # data.M: still M(q0)
+        at_q = True
+    v = kkt.solve(np.concatenate([np.zeros(nc), M @ v]))[nc:]
+    if not at_q:  # the placements and c1Mc2 at the result
+        pin.forwardKinematics(model, data, q)
+        for cm, cd in zip(constraints, datas):
+            cm.calc(model, data, cd)
+    return q, v
 
 
 def rk_substeps(chain, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float, n: int,
