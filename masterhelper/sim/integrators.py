@@ -79,9 +79,11 @@ EULER = "euler"
 INTEGRATORS = ("rk3", "rk2", "rk4", EULER)
 DEFAULT_INTEGRATOR = INTEGRATORS[0]
 #: Gauss–Newton iterations of the position projection per step, a fixed number (a
-#: tolerance test would make the step a discontinuous function of the state). It
-#: converges quadratically: one takes a step's drift (~1e-9 at 1 ms) to round-off,
-#: and a larger gap left over shrinks again at the next step.
+#: tolerance test on the positions would make the step a discontinuous function of
+#: the state; the one of :data:`PROJECTION_TOLERANCE` moves only the velocity, by
+#: ~tolerance x |v|). It converges quadratically: one takes a step's drift (1e-11
+#: to 1e-14 at 1 ms on the bundled scenarios) to round-off, and a larger gap left
+#: over shrinks again at the next step.
 PROJECTION_ITERATIONS = 1
 #: Largest closure residual (``max |log6(c1Mc2)|`` on the task rows, [m, rad]) at
 #: which the velocity is projected with the constraint Jacobian at the unprojected
