@@ -179,8 +179,17 @@ class QPController(BaselineController):
             self._l[r] = -lim - base
             self._u[r] = lim - base
 
-    def split(self, w_O, tau0, J):
+    def split_terms(self, tau0, J):
+        """The main QP's ``H, g, C, l, u`` (copies; see :meth:`_torque_terms`)."""
         self._torque_terms(tau0, J)
+        return self._H.copy(), self._g.copy(), self._C.copy(), self._l.copy(), self._u.copy()
+
+    def split(self, w_O, tau0, J, terms=None):
+        if terms is None:
+            self._torque_terms(tau0, J)
+        else:  # the same numbers, computed once for this state and reference
+            for buf, val in zip((self._H, self._g, self._C, self._l, self._u), terms):
+                buf[...] = val
         # Solve for F / scale: the solver's absolute accuracy becomes a relative one.
         scale = max(1.0, float(np.abs(w_O).max()), max(float(np.abs(t).max()) for t in tau0))
         b, g = w_O / scale, self._g / scale
@@ -188,10 +197,14 @@ class QPController(BaselineController):
         C = self._C if self.n_in else None
         if not self.n_in:
             l = u = None
-        qp = self.qp
         if self._initialized:
+            qp = self.qp
             qp.update(H=self._H, g=g, b=b, C=C, l=l, u=u)
         else:
+            # A new solver object: ``init`` on the old one keeps its previous result
+            # (the warm start) and proximal parameters, so the step would depend on
+            # the steps before it.
+            qp = self.qp = self._new_qp(self.n, self.team.dim, self.n_in, self.accuracy)
             qp.init(self._H, g, self.G, b, C, l, u)
             self._initialized = True
         qp.solve()
@@ -240,6 +253,8 @@ class QPController(BaselineController):
         Cr = np.block([[self._C, -np.eye(k)], [self._C, np.eye(k)]])
         lr = np.concatenate([np.full(k, -np.inf), l])
         ur = np.concatenate([u, np.full(k, np.inf)])
+        # A new solver object each time, as for the main QP: no history.
+        self.relaxed = self._new_qp(n + k, d, 2 * k, max(self.accuracy, RELAXED_ACCURACY))
         self.relaxed.init(H, gr, A, b, Cr, lr, ur)
         self.relaxed.solve()
         x = self.relaxed.results.x[:n].copy()
