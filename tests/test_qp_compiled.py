@@ -157,5 +157,27 @@ def test_qp_capacity_json_is_the_reference_one(ur5):
     slow_sc = load("ur5_pair_box", {**SHORT, "control.options.qp.reference": True})
     slow = cap.evaluate(slow_sc, ["qp"], ref=ur5.ref)
     assert fast.results["qp"].evaluations == slow.results["qp"].evaluations
-    assert fast.as_json() == slow.as_json()
     assert fast.results["qp"].max_payload_kg is not None
+    fj, sj = fast.as_json(), slow.as_json()
+    # At the QP's capacity several limits bind at once (margins zero to round-off), so
+    # which one is "closest" is round-off's choice: everything else must be equal, and
+    # the limit each names must bind (margin ~0 by the Python QP's own step).
+    f, s = fj["allocators"].pop("qp"), sj["allocators"].pop("qp")
+    assert fj == sj
+    named = []
+    for d in (f, s):
+        lim = d.pop("limiting")
+        named.append((lim.pop("arm"), lim.pop("joint")))
+        d["limiting"] = lim
+        cause = d.get("limiting_cause") or {}
+        assert (cause.pop("arm", None), cause.pop("joint", None)) in ((None, None), named[-1])
+        d["reason"] = d["reason"].rsplit("closest limit at the capacity:", 1)[0]
+    assert f == s
+    ev = Evaluator(slow_sc, ur5.ref, "qp")
+    k = int(np.argmin(np.abs(ev.times - f["limiting"]["t"])))
+    step = ev.step(ev.controller(fast.results["qp"].max_payload_kg), k)
+    for arm, joint in named:
+        i = ev.order.index(arm)
+        a, j = ev.arms[i], ev.joints[i].index(joint)
+        margin = (a.torque_limit - np.abs(a.limit_map @ step.torques[i]))[j] / a.torque_limit[j]
+        assert margin <= 1e-6, (arm, joint, margin)
