@@ -148,7 +148,9 @@ class BaselineController(Allocator):
             w_O: Object wrench in O, task rows, shape (dim,) [N; N m].
             tau0: Per arm, zero-payload computed torque, shape (nv_i,) [N m].
             J: Per arm, task rows of the LOCAL tool Jacobian, shape (dim, nv_i).
-            terms: :meth:`split_terms` of ``tau0`` and ``J``, if already known.
+            terms: :meth:`split_terms` of ``tau0`` and ``J``, if already known; passed
+                only by an allocator whose :meth:`split_terms` is not None, so a
+                subclass without split terms may define ``split(w_O, tau0, J)``.
 
         Returns:
             Each arm's wrench on the object at its tool, in T_i, shape (m, dim).
@@ -188,7 +190,10 @@ class BaselineController(Allocator):
             terms = self.step_terms(state, ref)
         tau0, J = terms.tau0, terms.J
         w_O = self.payload_wrench(terms.motion)
-        return tau0, J, w_O, self.split(w_O, tau0, J, terms.split)
+        # Without split terms, split as a subclass that predates them may define it.
+        F = (self.split(w_O, tau0, J) if terms.split is None
+             else self.split(w_O, tau0, J, terms.split))
+        return tau0, J, w_O, F
 
     @property
     def mass_linear(self) -> bool:
