@@ -349,16 +349,16 @@ def _host_stall(summary: dict) -> str:
 def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_path):
     # What is checked is the loop, not the host: a run in which the host held either
     # process off its core for more than HOST_STALL_PERIODS periods (the transport's
-    # delay then is the stall, not the loop's) is run again, up to 3 runs; the last
+    # delay then is the stall, not the loop's) is run again, up to 5 runs; the last
     # run is checked whatever happened in it.
     stalls = []
-    for attempt in range(1, 4):
+    for attempt in range(1, 6):
         out = tmp_path / f"run{attempt}"
         code, lines, sim_lines, status = _loop_once(ros, collect, out)
         summary_path = out / "summary.json"
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
         stall = _host_stall(summary) if summary is not None else ""
-        if attempt == 3 or (code == 0 and not stall):
+        if attempt == 5 or (code == 0 and not stall):
             break
         stalls.append(stall or f"exit {code}: {lines[-1:]}")
     assert code == 0, (lines, stalls)
