@@ -197,6 +197,12 @@ class QPController(BaselineController):
         self._torque_terms(tau0, J)
         return self._H.copy(), self._g.copy(), self._C.copy(), self._l.copy(), self._u.copy()
 
+    @staticmethod
+    def problem_scale(w_O: np.ndarray, tau0: list[np.ndarray]) -> float:
+        """The step's QP is solved for ``F / scale`` (the solver's absolute accuracy
+        becomes a relative one): the largest of 1, ``|w_O|_inf`` and ``|tau0_i|_inf``."""
+        return max(1.0, float(np.abs(w_O).max()), max(float(np.abs(t).max()) for t in tau0))
+
     def scaled_problem(self, w_O: np.ndarray, tau0: list[np.ndarray], J: list[np.ndarray],
                        terms=None):
         """The step's QP data divided by its scale (the solver's absolute accuracy
@@ -208,7 +214,7 @@ class QPController(BaselineController):
         else:  # the same numbers, computed once for this state and reference
             for buf, val in zip((self._H, self._g, self._C, self._l, self._u), terms):
                 buf[...] = val
-        scale = max(1.0, float(np.abs(w_O).max()), max(float(np.abs(t).max()) for t in tau0))
+        scale = self.problem_scale(w_O, tau0)
         b, g = w_O / scale, self._g / scale
         l, u = self._l / scale, self._u / scale
         if not self.n_in:

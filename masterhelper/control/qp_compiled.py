@@ -85,9 +85,7 @@ class CompiledQP(QPController):
                     else np.ascontiguousarray(J[0]))
             code = self.kernel.split(w, t0, Jall, self._F)
         else:  # QPController.split_terms of this state: H, g, C, l, u
-            scale = max(1.0, float(np.abs(w_O).max()),
-                        max(float(np.abs(t).max()) for t in tau0))
-            code = self.kernel.split_terms(w, scale, *terms, self._F)
+            code = self.kernel.split_terms(w, self.problem_scale(w_O, tau0), *terms, self._F)
         if code == _cascade.QP_FAILED:  # the reference's own fallback after a failed solve
             self.routed["failed"] += 1
             g, b, l, u, scale = self.scaled_problem(w_O, tau0, J, terms)

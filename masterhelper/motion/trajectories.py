@@ -268,7 +268,7 @@ class Sinusoid(Trajectory):
         return pin.SE3(R, p), twist, acc
 
     def sample_many(self, times: np.ndarray) -> PathSamples:
-        """:meth:`sample`'s closed form at every time, batched (see :meth:`Trajectory.sample_many`)."""
+        """:meth:`sample`'s closed form at every time, batched (:meth:`Trajectory.sample_many`)."""
         if not self.native_timing():
             return super().sample_many(times)
         t = np.asarray(times, dtype=float).reshape(-1)
