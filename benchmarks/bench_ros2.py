@@ -1,8 +1,9 @@
 """A scenario through ROS 2 (``masterhelper ros2-sim`` + ``masterhelper ros2``, two
 processes on loopback) against the same scenario in one process (``masterhelper run``).
 
-For each scenario and each scheduling (normal, and SCHED_FIFO where the system
-allows it, the simulated team 10 levels above the controller): the object's
+For each scenario, each scheduling (normal, and SCHED_FIFO where the system
+allows it, the simulated team 10 levels above the controller) and with and
+without the controller's latency compensation (``--no-predict``): the object's
 largest position error, the controller loop's period p50/p99, its deadline
 misses, the age of the joint state it used (transport latency plus the phase
 between the two loops), p50/p99, and the plant loop's period p99 and misses.
@@ -11,6 +12,7 @@ Discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, do
 Usage::
 
     python benchmarks/bench_ros2.py --json out.json [--scenarios ur5_pair_box panda_pair]
+        [--stale-periods N]
 
 writes ``out.json`` and ``out.md`` (markdown table). Progress goes to stderr.
 """
@@ -48,18 +50,22 @@ def in_process(name: str, out: Path) -> dict:
             "wall_time_s": s["wall_time_s"]}
 
 
-def through_ros2(name: str, out: Path, rt: int, domain: str) -> dict:
+def through_ros2(name: str, out: Path, rt: int, domain: str, predict: bool,
+                 stale: int) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_DOMAIN_ID": domain,
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     path = str(ROOT / "scenarios" / f"{name}.toml")
     cmd = [sys.executable, "-m", "masterhelper"]
     prio = ["--rt-priority", str(rt)] if rt else []
     sim_prio = ["--rt-priority", str(rt + 10)] if rt else []  # the hardware above the loop
-    sim = subprocess.Popen(cmd + ["ros2-sim", path, *sim_prio], env=env, stdout=subprocess.PIPE,
-                           stderr=subprocess.DEVNULL, text=True)
+    watch = ["--stale-periods", str(stale)]
+    sim = subprocess.Popen(cmd + ["ros2-sim", path, *sim_prio, *watch], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         ctrl = subprocess.run(cmd + ["ros2", path, "--autostart", "--no-plots", "--no-replay",
-                                     "--out", str(out), *prio], env=env, capture_output=True,
+                                     "--out", str(out), *prio, *watch,
+                                     *([] if predict else ["--no-predict"])],
+                              env=env, capture_output=True,
                               text=True, timeout=300)
         time.sleep(0.2)
     finally:
@@ -108,6 +114,8 @@ def main() -> int:
     parser.add_argument("--rt-priority", type=int, default=20,
                         help="SCHED_FIFO priority of the second ROS 2 run (0: skip it)")
     parser.add_argument("--domain", default=str(1 + os.getpid() % 100))
+    parser.add_argument("--stale-periods", type=int, default=3,
+                        help="both watchdogs' periods (default 3, the commands' default)")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-ros2-") as tmp:
@@ -116,11 +124,13 @@ def main() -> int:
             rows.append({"scenario": name, "run": "in-process",
                          **in_process(name, Path(tmp) / f"{name}-run")})
             for rt in (0, args.rt_priority) if args.rt_priority else (0,):
-                label = f"ROS 2, SCHED_FIFO {rt}" if rt else "ROS 2, normal priority"
-                print(f"{name}: {label}", file=sys.stderr, flush=True)
-                rows.append({"scenario": name, "run": label,
-                             **through_ros2(name, Path(tmp) / f"{name}-ros2-{rt}", rt,
-                                            args.domain)})
+                for predict in (True, False):
+                    label = (f"ROS 2, SCHED_FIFO {rt}" if rt else "ROS 2, normal priority") \
+                        + ("" if predict else ", --no-predict")
+                    print(f"{name}: {label}", file=sys.stderr, flush=True)
+                    rows.append({"scenario": name, "run": label, **through_ros2(
+                        name, Path(tmp) / f"{name}-ros2-{rt}-{predict}", rt, args.domain,
+                        predict, args.stale_periods)})
     doc = {"machine": machine(), "versions": {**versions(),
                                               "ros-rclpy": metadata.version("ros-rclpy"),
                                               "ros-rmw-fastrtps-cpp":

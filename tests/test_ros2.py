@@ -28,6 +28,7 @@ import pytest
 
 from masterhelper.app import scenario
 from masterhelper.app.runner import controller_for, reference_for
+from masterhelper.control.state import ReferenceSample, TeamState
 from masterhelper.errors import ScenarioError
 from masterhelper.ros2.session import ControlSession
 from masterhelper.ros2.topics import JointMap, JointMismatch, arm_topics
@@ -56,10 +57,13 @@ def session_of(short, **kwargs) -> ControlSession:
     return ControlSession(sc.team, topics, ref, controller_for(sc), **kwargs)
 
 
-def feed(session, topics, qs, names=None, t=0.0):
-    for top, q in zip(topics, qs):
+def feed(session, topics, qs, names=None, t=None, vs=None):
+    """Joint states ``qs`` (velocities ``vs``, else zero) stamped ``t`` (now if None)."""
+    t = time.time() if t is None else t
+    for i, (top, q) in enumerate(zip(topics, qs)):
         n = list(names or top.joints)
-        session.receive(top.joint_states, n, q, np.zeros(len(q)), [], t)
+        v = np.zeros(len(q)) if vs is None else vs[i]
+        session.receive(top.joint_states, n, q, v, [], t)
 
 
 def test_default_topics_follow_ros2_control_and_arms_ros2_overrides(short, tmp_path):
@@ -140,6 +144,65 @@ def test_a_stale_state_stops_with_gravity_hold_and_a_non_finite_one_too(short):
     assert "non-finite position or velocity of joint 'shoulder_lift_joint'" in s.stop_reason
 
 
+@pytest.fixture(scope="module")
+def whole():
+    """ur5_pair_box's whole 3-s reference, and its session parts."""
+    sc = scenario.load(UR5_PAIR)
+    return sc, arm_topics(sc), reference_for(sc)
+
+
+def test_an_old_state_is_predicted_over_its_age_and_judged_at_its_own_instant(whole):
+    sc, topics, ref = whole
+    # Mid-move (the box at its top speed), a state 3 periods old (the default
+    # watchdog's 3 periods bound the prediction's horizon).
+    k, lag = 1500, 3
+    dt = ref.times[1] - ref.times[0]
+    j = k - lag
+    exact = controller_for(sc).allocate(
+        TeamState(sc.team, [ref.q[i][k] for i in range(2)], [ref.v[i][k] for i in range(2)]),
+        ReferenceSample.of(ref, k)).torques
+    used, logged = {}, {}
+    for predict in (True, False):
+        s = ControlSession(sc.team, topics, ref, controller_for(sc), predict=predict)
+        feed(s, topics, [ref.q[i][0] for i in range(2)])
+        assert s.request_start()[0]
+        t = time.time()
+        feed(s, topics, [ref.q[i][j] for i in range(2)], t=t,
+             vs=[ref.v[i][j] for i in range(2)])
+        used[predict] = np.concatenate(s.tick(k, now=t + lag * dt))
+        logged[predict] = s.log().position_error[0]
+    # Predicted over its 3 ms, the old state gives the torques of the state of now...
+    off = {p: np.linalg.norm(used[p] - np.concatenate(exact)) for p in used}
+    assert off[True] < 1e-2 * off[False], off
+    # ...and either way the log judges it against the reference of its own instant, not
+    # against the reference of now (3 ms of the box's motion further on).
+    moved = np.linalg.norm(ref.object_poses[k].translation - ref.object_poses[j].translation)
+    assert moved > 1e-4
+    assert max(logged.values()) < 1e-3 * moved, (logged, moved)
+
+
+def test_stamps_off_this_clock_refuse_the_start_unless_prediction_is_off(short):
+    sc, topics, ref = short
+    start = [ref.q[0][0], ref.q[1][0]]
+    s = session_of(short)
+    feed(s, topics, start, t=time.time() - 10.0)
+    ok, message = s.request_start()
+    assert not ok and re.search(r"arm 'left': its newest joint state on /left/joint_states "
+                                r"is stamped 10(\.\d+)? s before this node's clock", message)
+    assert "--no-predict" in message
+    s = session_of(short, predict=False)
+    feed(s, topics, start, t=time.time() - 10.0)
+    assert s.request_start()[0]
+
+
+def test_an_out_of_range_rt_priority_is_refused_in_one_line():
+    from masterhelper.errors import MasterHelperError
+    from masterhelper.ros2.pacing import set_realtime
+
+    with pytest.raises(MasterHelperError, match=r"--rt-priority = 100: expected 1 to 99"):
+        set_realtime(100)
+
+
 def test_without_the_ros2_wheels_both_commands_print_one_line_and_exit_2():
     hide = ("import sys, importlib.abc\n"
             "class Hide(importlib.abc.MetaPathFinder):\n"
@@ -176,10 +239,11 @@ class Proc:
         for line in self.p.stderr:
             self.lines.append(line.rstrip("\n"))
 
-    def wait_line(self, pattern: str, timeout: float = 90.0) -> str:
+    def wait_line(self, pattern: str, timeout: float = 90.0, after: int = 0) -> str:
+        """The first line matching ``pattern`` among those from the ``after``-th on."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            for line in self.lines:
+            for line in self.lines[after:]:
                 if re.search(pattern, line):
                     return line
             if self.p.poll() is not None and not self._reader.is_alive():
@@ -218,10 +282,15 @@ def _fifo_allowed() -> bool:
     return result[0]
 
 
-#: The loops run as real-time processes where the system allows it (as
-#: ros2_control's controller manager does), the simulated hardware above the
-#: controller: this machine is shared, and a normal-priority 1 kHz loop here is
-#: descheduled for tens of milliseconds.
+#: The kill tests run the pair under SCHED_FIFO where the system allows it (as
+#: ros2_control's controller manager runs its loop), the simulated hardware above the
+#: controller: with the default 3-period watchdogs, a pair at normal priority here is
+#: stopped by a watchdog within its first second in most starts. The 3-s loop test
+#: runs at normal priority with 50-period watchdogs: measured on this shared 2-core VM
+#: with the loop alone, under SCHED_FIFO a state was over 20 ms old or a period over
+#: 20 ms long in 8 of 16 runs of ur5_pair_box (up to 46 ms; the kernel's RT
+#: throttling, dmesg: "sched: RT throttling activated"), at normal priority in 2 of 22
+#: (up to 26 ms).
 FIFO = _fifo_allowed()
 RT_SIM = ["--rt-priority", "30"] if FIFO else []
 RT = ["--rt-priority", "20"] if FIFO else []
@@ -294,13 +363,13 @@ def _loop_once(ros, collect, out: Path) -> tuple[int, list[str], list[str], list
     from std_srvs.srv import Trigger
 
     status = collect(DiagnosticArray, "/diagnostics")
-    # The watchdogs at 20 periods, not 3: on this shared 2-core machine a loop is
-    # sometimes held off its core for more than 3 ms even under SCHED_FIFO, and a
-    # 3-period watchdog then stops a healthy 3-s run (the kill tests below check the
-    # default 3 acts within 5 periods).
-    watch = ["--stale-periods", "20"]
-    sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM, *watch)
-    ctrl = Proc("ros2", str(UR5_PAIR), "--out", str(out), *RT, *watch)
+    # The watchdogs at 50 periods, not 3: on this shared 2-core machine a loop is
+    # now and then held off its core for 4-40 ms, and a 3-period watchdog then stops a
+    # healthy 3-s run, or the sim's drops the box on zero effort (the kill tests below
+    # check that the default 3 acts within 5 periods).
+    watch = ["--stale-periods", "50"]
+    sim = Proc("ros2-sim", str(UR5_PAIR), *watch)
+    ctrl = Proc("ros2", str(UR5_PAIR), "--out", str(out), *watch)
     try:
         ctrl.wait_line(r"start: call /masterhelper/start")
         client = ros.create_client(Trigger, "/masterhelper/start")
@@ -347,23 +416,25 @@ def _host_stall(summary: dict) -> str:
 
 @needs_ros
 def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_path):
-    # What is checked is the loop, not the host: a run in which the host held either
-    # process off its core for more than HOST_STALL_PERIODS periods (the transport's
-    # delay then is the stall, not the loop's) is run again, up to 5 runs; the last
-    # run is checked whatever happened in it.
+    # What is checked is the loop, not the host: a run that misses the object error or
+    # the exit in which the host held either process off its core for more than
+    # HOST_STALL_PERIODS periods (the stall, not the loop, is then what it shows) is run
+    # again, up to 3 runs; the last run is checked whatever happened in it.
     stalls = []
-    for attempt in range(1, 6):
+    for attempt in range(1, 4):
         out = tmp_path / f"run{attempt}"
         code, lines, sim_lines, status = _loop_once(ros, collect, out)
         summary_path = out / "summary.json"
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
         stall = _host_stall(summary) if summary is not None else ""
-        if attempt == 5 or (code == 0 and not stall):
+        met = (code == 0 and summary is not None
+               and summary["tracking"]["max_position_error_m"] <= 1e-3)
+        if met or attempt == 3 or (summary is not None and not stall):
             break
-        stalls.append(stall or f"exit {code}: {lines[-1:]}")
+        stalls.append(f"{stall} (exit {code}: {lines[-1:]})")
     assert code == 0, (lines, stalls)
     loop = summary["ros2"]["loop"]
-    print(f"\nROS 2 loop, ur5_pair_box (run {attempt}; host stalls before: {stalls}):",
+    print(f"\nROS 2 loop, ur5_pair_box (run {attempt}; runs missed on host stalls: {stalls}):",
           json.dumps({"object_error_m": summary["tracking"]["max_position_error_m"], **loop}))
     names = {p.name for p in out.iterdir()}
     assert {"summary.json", "log.npz", "replay.html", "tracking.png"} <= names, names
@@ -384,29 +455,44 @@ def test_the_loop_runs_ur5_pair_box_for_its_3_s_at_real_time(ros, collect, tmp_p
                for s in mine for kv in s.values)  # the master's wrist saturates
 
 
-def _running_pair(tmp_path, ready, duration: float = 6.0, attempts: int = 6):
-    """ros2-sim and a controller that starts by itself, running until ``ready()``
-    (the test's own node has seen what it needs) and for at least 0.3 s.
+def _running_pair(tmp_path, seen: list, duration: float = 6.0, attempts: int = 6):
+    """ros2-sim and a controller that starts by itself, running until the test's own
+    node has collected a message of this start into ``seen`` (not one of an earlier
+    start's: discovery of the new processes takes a while), and for at least 0.3 s.
 
     With the default 3-period watchdogs, a loop held off its core for 4 ms at start-up
     on this shared machine stops the pair before the test's node has seen it (the sim
     says "no command ... zero effort"); such a start is tried again, up to ``attempts``
     times. What the tests check (the watchdog acting after a kill) is unchanged."""
     for attempt in range(1, attempts + 1):
+        before = len(seen)
+
+        def ready(before=before):
+            return len(seen) > before
+
         sim = Proc("ros2-sim", str(UR5_PAIR), *RT_SIM)
         ctrl = Proc("ros2", str(UR5_PAIR), "--autostart", "--no-plots", "--no-replay",
                     "--set", f"simulation.duration={duration}", "--out",
                     str(tmp_path / "run"), *RT)
         try:
-            ctrl.wait_line(r"started: ")
-            end = time.monotonic() + duration - 1.0
-            time.sleep(0.3)
-            while not ready() and time.monotonic() < end and ctrl.p.poll() is None:
-                time.sleep(0.02)
-            if ready():
+            try:
+                ctrl.wait_line(r"started: ")
+                started = True
+            except AssertionError:  # it stopped before the start
+                started = False
+            if started:
+                end = time.monotonic() + duration - 1.0
+                time.sleep(0.3)
+                while not ready() and time.monotonic() < end and ctrl.p.poll() is None:
+                    time.sleep(0.02)
+            # Running: seen by the test's node, the controller alive and the sim not on
+            # zero effort (a 3-period watchdog may have acted at start-up and resumed).
+            zeroed = sum("zero effort" in line for line in sim.lines) > \
+                sum("resumed" in line for line in sim.lines)
+            if started and ready() and ctrl.p.poll() is None and not zeroed:
                 return sim, ctrl
-            stalled = any("watchdog" in line for line in sim.lines + ctrl.lines)
-            assert stalled and attempt < attempts, (
+            acted = any("watchdog" in line for line in sim.lines + ctrl.lines)
+            assert acted and attempt < attempts, (
                 "the test's node saw nothing of the running loop", ctrl.lines[-3:],
                 sim.lines[-3:])
         except BaseException:  # no process outlives a failed start (it would take a core)
@@ -424,7 +510,7 @@ def test_killing_the_sim_stops_the_controller_within_5_periods(collect, tmp_path
     from std_msgs.msg import Float64MultiArray
 
     commands = collect(Float64MultiArray, "/left/effort_controller/commands")
-    sim, ctrl = _running_pair(tmp_path, lambda: len(commands) > 0)
+    sim, ctrl = _running_pair(tmp_path, commands)
     try:
         sim.p.kill()
         code, _ = ctrl.finish()
@@ -455,10 +541,11 @@ def test_killing_the_controller_puts_the_sim_on_zero_effort_within_5_periods(col
     from sensor_msgs.msg import JointState
 
     states = collect(JointState, "/left/joint_states")
-    sim, ctrl = _running_pair(tmp_path, lambda: True)
+    sim, ctrl = _running_pair(tmp_path, states)
     try:
+        said_before = len(sim.lines)  # a start-up stall may have said it already
         ctrl.p.kill()
-        line = sim.wait_line(r"no command on .* zero effort")
+        line = sim.wait_line(r"no command on .* zero effort", after=said_before)
         said = time.time()  # the sim said it before this
         time.sleep(0.3)
     finally:
@@ -468,8 +555,9 @@ def test_killing_the_controller_puts_the_sim_on_zero_effort_within_5_periods(col
     periods = int(re.search(r"for (\d+) periods", line).group(1))
     assert periods <= ACT_WITHIN, line
     stamp = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in states]
-    after = [m for m, t in zip(states, stamp) if t > said]  # published after the line
-    assert after and all(np.all(np.asarray(m.effort) == 0.0) for m in after)
+    after = [(t, list(m.effort)) for m, t in zip(states, stamp) if t > said]  # after the line
+    assert after and all(np.all(np.asarray(e) == 0.0) for _, e in after), (
+        [(t - said, e) for t, e in after if np.any(np.asarray(e) != 0.0)][:3], sim.lines)
     # (The line comes only after the sim was released by commands: it was driven.)
 
 

@@ -59,6 +59,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="stop if not started within S seconds (default 0: wait)")
     p.add_argument("--unmet-tolerance", type=float, default=1e-6, metavar="NM",
                    help="unmet torque norm that stops the run [N m] (default 1e-6)")
+    p.add_argument("--no-predict", action="store_true",
+                   help="use the newest joint states as they are (default: predict each "
+                   "forward over its age, now minus its header stamp, at the reference "
+                   "acceleration; needs the stamps on this node's clock)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-replay", action="store_true", help="skip replay.html")
     return p
@@ -79,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
                          start_tolerance=args.start_tolerance,
                          unmet_tolerance=args.unmet_tolerance, autostart=args.autostart,
                          start_timeout=args.start_timeout, rt_priority=args.rt_priority,
+                         predict=not args.no_predict,
                          plots=False if args.no_plots else None,
                          replay=False if args.no_replay else None)
     s = result.summary

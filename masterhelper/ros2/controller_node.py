@@ -134,8 +134,8 @@ class ControlResult:
 def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: str | None = None,
             *, stale_periods: int = 3, start_tolerance: float = 0.01,
             unmet_tolerance: float = 1e-6, autostart: bool = False,
-            start_timeout: float = 0.0, rt_priority: int = 0, plots: bool | None = None,
-            replay: bool | None = None,
+            start_timeout: float = 0.0, rt_priority: int = 0, predict: bool = True,
+            plots: bool | None = None, replay: bool | None = None,
             say: Callable[[str], None] | None = None) -> ControlResult:
     """Run the scenario's controller as a ROS 2 node until the reference ends or it stops.
 
@@ -150,6 +150,8 @@ def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: st
             on the std_srvs/Trigger service ``/masterhelper/start``).
         start_timeout: Stop if not started after this long [s]; 0: wait forever.
         rt_priority: SCHED_FIFO priority of the loop (:func:`set_realtime`); 0: off.
+        predict: Predict each joint state forward over its age (latency
+            compensation, :mod:`.session`); False: use the states as they are.
         plots, replay: Override the scenario's output switches.
         say: Where one-line messages go (stderr if None).
 
@@ -171,7 +173,8 @@ def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: st
                     + (("wrench",) if squeeze is not None else ()))
     session = ControlSession(scenario.team, topics, ref, ctrl, stale_periods=stale_periods,
                              start_tolerance=start_tolerance, unmet_tolerance=unmet_tolerance,
-                             object_feedback=feedback, squeeze_feedback=squeeze)
+                             object_feedback=feedback, squeeze_feedback=squeeze,
+                             predict=predict)
     session.warm_up()
     set_realtime(rt_priority)
     stats = LoopStats(scenario.control_dt)
@@ -189,7 +192,8 @@ def control(scenario: Scenario, out_dir: str | Path | None = None, allocator: st
     log = session.log()
     say(f"stopped: {session.stop_reason}" if session.stop_reason else
         f"complete: {len(log.t)} steps")
-    summary, files = write_run(scenario, out_dir, allocator, ctrl, log, stats.summary(),
+    loop = {**stats.summary(), "latency_compensation": predict}
+    summary, files = write_run(scenario, out_dir, allocator, ctrl, log, loop,
                                topics, wall, plots=plots, replay=replay,
                                wrenches_measured="wrench" in measurements)
     return ControlResult(out_dir, summary, log, files)

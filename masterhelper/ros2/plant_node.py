@@ -11,7 +11,11 @@ tool frame) and the object pose (PoseStamped, world), as a team with
 joint_state_broadcaster, wrist F/T sensors and motion capture would.
 
 Real time: simulated time follows the wall clock; after an overrun the plant
-catches up (several periods back to back under the held command).
+catches up (several periods back to back under the held command). Each state is
+stamped with the instant it is the state at (the period's deadline, on the
+system clock), not with when it was sent, as a hardware interface stamps what
+it read at the start of its cycle: a publication held up by the host does not
+make the state look newer than it is.
 
 Watchdog: no new command for an arm for more than ``stale_periods`` periods
 puts every arm on zero effort, said in one line and on /diagnostics; fresh
@@ -163,6 +167,7 @@ def serve(scenario: Scenario, *, stale_periods: int = 3, duration: float = 0.0,
         k_prev, t_sim = 0, 0.0
         status_every = max(1, int(round(1.0 / (STATUS_RATE_HZ * dt))))
         qs, vs = plant.measure()
+        epoch = time.time() - time.perf_counter()  # perf_counter -> system clock [s]
         while True:
             k = pacer.wait_next()
             wake = time.perf_counter()
@@ -204,7 +209,7 @@ def serve(scenario: Scenario, *, stale_periods: int = 3, duration: float = 0.0,
                     stop_reason = f"t = {t_sim:.4g} s: the plant's state became NaN or infinite"
                     break
             read_q, read_v = sensor.read(qs, vs)
-            now = time.time()
+            now = epoch + pacer.t0 + k * dt  # the instant the state is at
             node.publish_state(read_q, read_v, applied, now)
             if suite is not None:
                 readings = suite.read(plant)

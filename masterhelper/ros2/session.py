@@ -15,23 +15,44 @@ Zero effort would drop the payload (the arms of ``ur5_pair_box`` cannot hold
 last command they got, so the last command must be one that is safe to keep.
 Without any valid state (none received, or only non-finite ones) it commands
 zero effort.
+
+**Latency compensation.** A joint state is some time old when a period uses it:
+the transport, the period it waited, a stall of either process. Computed torque
+on an old state pushes the team ahead of the reference by that age (the
+feedback sees the reference of now against a state of then). So each arm's
+newest state is first predicted forward over its age (now minus its header
+stamp), at the reference acceleration: ``q (+) (v s + a s^2 / 2)``, ``v + a s``,
+with ``s`` clipped to ``[0, (stale_periods + 1) dt]`` (a state older than that
+is the stale watchdog's). That needs the stamps on
+this node's clock (one host, or hosts synchronized by chrony or PTP, as
+ros2_control's ``joint_state_broadcaster`` stamps with system time); the start
+is refused when they are not, and ``predict=False`` (``--no-predict``) uses the
+states as they are.
+
+**What the log says.** Rows hold the states as measured, and the object error
+of a row is the measured pose against the reference at the instant of the
+measurement (its stamp), not at the period's: a state 20 ms old compared with
+the reference of now would show the reference's 20 ms of motion as error.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from ..control.compiled import CompiledCascade
 from ..control.state import ReferenceSample, TeamState
 from ..errors import MasterHelperError
 from ..model.team import Team
 from ..motion.planning import Reference
 from ..sim.log import Log, Recorder
+from ..sim.reference_source import ArraySource
 from .topics import ArmTopics, JointMap
 
 #: Measurements beyond joint states that a controller may ask for in its
@@ -48,7 +69,7 @@ class Reading:
         q: Positions, model order, shape (nq,) [rad or m].
         v: Velocities, shape (nv,) [rad/s or m/s].
         effort: Efforts the hardware reports, shape (nv,) [N m], or None.
-        stamp: The message's header stamp [s, ROS time].
+        stamp: The message's header stamp [s, system time].
     """
 
     q: np.ndarray
@@ -88,14 +109,23 @@ class ControlSession:
             (:class:`~masterhelper.control.squeeze_feedback.SqueezeFeedback`) or None;
             it retargets the controller's squeeze from the newest ``wrench``
             measurement (and ``object_pose`` where received), as in a run.
+        predict: Predict each state forward over its age (module docstring); False:
+            use the newest states as they are.
     """
 
     def __init__(self, team: Team, topics: Sequence[ArmTopics], ref: Reference, controller,
                  *, stale_periods: int = 3, start_tolerance: float = 0.01,
-                 unmet_tolerance: float = 1e-6, object_feedback=None, squeeze_feedback=None):
+                 unmet_tolerance: float = 1e-6, object_feedback=None, squeeze_feedback=None,
+                 predict: bool = True):
         self.team, self.topics, self.ref, self.controller = team, list(topics), ref, controller
         self.object_feedback = object_feedback
         self.squeeze_feedback = squeeze_feedback
+        self.predict = bool(predict)
+        self.src = ArraySource(ref)
+        self.dt = float(ref.times[1] - ref.times[0]) if len(ref.times) > 1 else 0.0
+        # The simulator's flat path: the compiled cascade with no outer loop to feed.
+        self._flat = (isinstance(controller, CompiledCascade) and object_feedback is None
+                      and squeeze_feedback is None)
         self.maps = [JointMap(t) for t in self.topics]
         self.stale_periods = int(stale_periods)
         self.start_tolerance = float(start_tolerance)
@@ -113,6 +143,7 @@ class ControlSession:
         self.saturated = [np.zeros(a.nv, bool) for a in team.arms]
         self.unmet_norm = 0.0
         self.rec = Recorder(team, len(ref.times) - 1)
+        self.max_age = (self.stale_periods + 1) * self.dt  # the prediction's horizon [s]
         self._zero_wrench = np.zeros((team.m, team.dim))
         #: Held by every entry point, for executors that serve callbacks from another thread.
         self.lock = threading.RLock()
@@ -210,11 +241,43 @@ class ControlSession:
             return False, "refused: the squeeze feedback has no wrist F/T reading yet"
         if not dist <= self.start_tolerance:
             return False, f"refused: {where} (tolerance {self.start_tolerance:g} rad)"
+        if self.predict:
+            off = self._clock_offset(time.time())
+            if off:
+                return False, f"refused: {off}"
         self.started = True
         for x in (self.object_feedback, self.squeeze_feedback):
             if x is not None:
                 x.begin()
         return True, f"started: {where} (tolerance {self.start_tolerance:g} rad)"
+
+    def _clock_offset(self, now: float) -> str:
+        """Why the stamps are not on this clock, or "": the newest state of an arm
+        stamped in the future or older than the prediction's horizon."""
+        for t, r in zip(self.topics, self.latest):
+            age = now - r.stamp
+            if not -self.max_age <= age <= self.max_age:
+                return (f"arm {t.arm!r}: its newest joint state on {t.joint_states} is stamped "
+                        f"{abs(age):.4g} s {'before' if age > 0 else 'after'} this node's clock "
+                        "(latency compensation needs the stamps on one clock: synchronize the "
+                        "hosts, or --no-predict)")
+        return ""
+
+    def predicted(self, k: int, now: float) -> tuple[list[np.ndarray], list[np.ndarray],
+                                                      list[float]]:
+        """Every arm's newest state predicted to ``now`` [s] (module docstring; the
+        states as measured if not :attr:`predict`), and the states' ages [s, >= 0,
+        not clipped: what the log's error is judged at]."""
+        ages = [max(now - r.stamp, 0.0) for r in self.latest]
+        if not self.predict:
+            return [r.q for r in self.latest], [r.v for r in self.latest], ages
+        qs, vs = [], []
+        for i, (arm, r) in enumerate(zip(self.team.arms, self.latest)):
+            s = min(ages[i], self.max_age)
+            a = self.ref.a[i][k]
+            qs.append(pin.integrate(arm.model, r.q, r.v * s + (0.5 * s * s) * a))
+            vs.append(r.v + s * a)
+        return qs, vs, ages
 
     # ---------------------------------------------------------------- ticks
     def _watch(self) -> str:
@@ -234,21 +297,22 @@ class ControlSession:
                         f"(watchdog: {self.stale_periods})")
         return ""
 
-    def tick(self, k: int) -> list[np.ndarray] | None:
+    def tick(self, k: int, now: float | None = None) -> list[np.ndarray] | None:
         """One control period: the commands to publish, or None (nothing to send).
 
         Args:
             k: Control periods since the start (the reference sample to track);
                 ignored before the start.
+            now: This period's instant [s, the stamps' clock]; ``time.time()`` if None.
 
         Returns:
             Per arm, effort in model joint order [N m]: the controller's torques
             for sample k, or once, when the session stops, the safe action.
         """
         with self.lock:
-            return self._tick(k)
+            return self._tick(k, time.time() if now is None else now)
 
-    def _tick(self, k: int) -> list[np.ndarray] | None:
+    def _tick(self, k: int, now: float) -> list[np.ndarray] | None:
         if self.stopped:
             return None
         where = f"t = {self.ref.times[min(k, len(self.ref.times) - 1)]:.4g} s" \
@@ -262,8 +326,9 @@ class ControlSession:
             self.complete = True
             return self.stop("")
         self.k = k
-        qs = [r.q for r in self.latest]
-        vs = [r.v for r in self.latest]
+        qs, vs, ages = self.predicted(k, now)
+        if self._flat:
+            return self._tick_flat(k, qs, vs, ages, where)
         sample = ReferenceSample.of(self.ref, k)
         state = TeamState(self.team, qs, vs)
         if self.object_feedback is not None:
@@ -286,31 +351,79 @@ class ControlSession:
         torques = step.torques
         if not all(np.all(np.isfinite(x)) for x in torques):
             return self.stop(f"{where}: the controller returned non-finite torques")
-        self.unmet_norm = step.unmet_norm
-        self.saturated = [a.saturated for a in step.arms]
-        # Judged on steps from a fresh state: a state that stopped coming makes the
-        # reference run away from it, and that is the stale watchdog's to stop.
-        if step.unmet_norm > self.unmet_tolerance and not any(self.stale):
-            return self.stop(f"{where}: unmet torque {step.unmet_norm:.3g} N m exceeds the "
-                             f"tolerance {self.unmet_tolerance:g} N m")
-        self._record(k, qs, vs, sample, step)
+        stop = self._judge(step.unmet_norm, [a.saturated for a in step.arms], where)
+        if stop is not None:
+            return stop
+        applied = [r.effort if r.effort is not None else s.tau
+                   for r, s in zip(self.latest, step.arms)]
+        self._record(k, ages[0], lambda row, *common: self.rec.add(
+            row, float(self.ref.times[k]), [r.q for r in self.latest],
+            [r.v for r in self.latest], sample.q, step, *common, applied))
         return torques
 
-    def _record(self, k: int, qs, vs, sample: ReferenceSample, step) -> None:
+    def _tick_flat(self, k: int, qs, vs, ages, where: str) -> list[np.ndarray] | None:
+        """The step of the compiled cascade on flat arrays (as the simulator runs it)."""
+        cat = np.concatenate
+        q_d, v_d, a_d = self.src.flat(k)
+        try:
+            out = self.controller.compute_flat(cat(qs), cat(vs), q_d, v_d, a_d)
+        except MasterHelperError as exc:
+            return self.stop(f"{where}: {exc}")
+        tau, slices = out.tau, self.rec.v_slices
+        if not np.isfinite(tau).all():
+            return self.stop(f"{where}: the controller returned non-finite torques")
+        u = out.untransmitted
+        stop = self._judge(float(np.sqrt(u @ u)), [out.saturated[s].copy() for s in slices],
+                           where)
+        if stop is not None:
+            return stop
+        torques = [tau[s].copy() for s in slices]
+        applied = cat([r.effort if r.effort is not None else t
+                       for r, t in zip(self.latest, torques)])
+        self._record(k, ages[0], lambda row, *common: self.rec.add_flat(
+            row, float(self.ref.times[k]), cat([r.q for r in self.latest]),
+            cat([r.v for r in self.latest]), q_d, out, *common, applied))
+        return torques
+
+    def _judge(self, unmet_norm: float, saturated: list[np.ndarray], where: str):
+        """Keep the step's unmet torque and saturated joints; the safe action if the
+        unmet torque stops the run, else None."""
+        self.unmet_norm = unmet_norm
+        self.saturated = saturated
+        # Judged on steps from a fresh state: a state that stopped coming makes the
+        # reference run away from it, and that is the stale watchdog's to stop.
+        if unmet_norm > self.unmet_tolerance and not any(self.stale):
+            return self.stop(f"{where}: unmet torque {unmet_norm:.3g} N m exceeds the "
+                             f"tolerance {self.unmet_tolerance:g} N m")
+        return None
+
+    def _record(self, k: int, age: float, add) -> None:
+        """Row k of the log: ``add(row, err, res_p, res_r, wrenches, pose)`` writes it,
+        from the measured states; the error is against the reference at the master's
+        measurement instant (``age`` [s] before sample k's)."""
         team = self.team
-        poses = [team.arms[i].tool_placement(q) * team.grasps[i].inverse()
-                 for i, q in enumerate(qs)]
+        poses = [team.arms[i].tool_placement(r.q) * team.grasps[i].inverse()
+                 for i, r in enumerate(self.latest)]
         pose = poses[0]  # the master's tool and grasp (a measurement may be noisy)
-        err = pin.log6(self.ref.object_poses[k].actInv(pose)).vector
+        err = pin.log6(self._object_reference(k, age).actInv(pose)).vector
         gaps = [pin.log6(poses[0].actInv(p)).vector for p in poses[1:]]
         res_p = max((float(np.linalg.norm(g[:3])) for g in gaps), default=0.0)
         res_r = max((float(np.linalg.norm(g[3:])) for g in gaps), default=0.0)
         wrenches = self.extra.get("wrench")
         wrenches = self._zero_wrench if wrenches is None else np.asarray(wrenches)
-        applied = [r.effort if r.effort is not None else s.tau
-                   for r, s in zip(self.latest, step.arms)]
-        self.rec.add(self.rec.filled, float(self.ref.times[k]), qs, vs, sample.q, step, err,
-                     res_p, res_r, wrenches, pose, applied)
+        add(self.rec.filled, err, res_p, res_r, wrenches, pose)
+
+    def _object_reference(self, k: int, age: float) -> pin.SE3:
+        """The reference object pose ``age`` [s] before sample k (interpolated on SE(3)
+        between samples; sample 0 before the start)."""
+        poses = self.ref.object_poses
+        if age <= 0.0 or self.dt <= 0.0:
+            return poses[k]
+        back = age / self.dt
+        j = int(math.floor(k - back))
+        if j < 0:
+            return poses[0]
+        return pin.SE3.Interpolate(poses[j], poses[j + 1], (k - back) - j)
 
     def safe_action(self) -> list[np.ndarray]:
         """Gravity hold at the last valid configuration, or zero effort without one."""
