@@ -466,12 +466,11 @@ def _check(case: Bad, code: int, out: str, err: str, before: dict, tmp: Path,
     assert _tree(tmp) == before, "the run left files behind"
 
 
-#: Cases also run by the real entry point in a subprocess: the C++ URDF loader on a
-#: broken and a joint-less file, a robot looked up by name, a file that is not
-#: UTF-8, an argparse error and a bad --set, a scenario value, a run failing in
-#: planning with the default output folder, and a corrupt log given to replay.
-SUBPROCESS_CASES = ["urdf-malformed", "urdf-without-joints", "unknown-robot-name", "not-utf8",
-                    "unknown-subcommand", "set-without-equals", "mass-negative",
+#: Cases also run by the real entry point in a subprocess, one of each kind (every
+#: case runs in process above): the C++ URDF loader on a broken file, a file that is
+#: not UTF-8, an argparse error, a run failing in planning with the default output
+#: folder, and a corrupt log given to replay.
+SUBPROCESS_CASES = ["urdf-malformed", "not-utf8", "unknown-subcommand",
                     "trajectory-outside-workspace-default-out", "replay-corrupt-log"]
 
 

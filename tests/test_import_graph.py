@@ -10,6 +10,7 @@ script to print the graph's cycles::
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import sys
 from pathlib import Path
@@ -50,15 +51,16 @@ def _imports(path: Path, modules: set[str]) -> list[tuple[str, list[str], int]]:
     return out
 
 
-def _extensions() -> set[str]:
+@functools.cache
+def _extensions() -> frozenset[str]:
     """Compiled modules, by module name: those CMakeLists.txt declares (built elsewhere
     in an editable install) and any ``masterhelper/_*.so`` in the tree."""
     cmake = PACKAGE.parent / "CMakeLists.txt"
     declared = set(re.findall(r"nanobind_add_module\(\s*(\w+)", cmake.read_text())
                    if cmake.is_file() else ())
-    return ({f"masterhelper.{n}" for n in declared}
-            | {module_name(p.with_name(p.name.split(".")[0] + ".py"))
-               for p in PACKAGE.rglob("*.so")})
+    return frozenset({f"masterhelper.{n}" for n in declared}
+                     | {module_name(p.with_name(p.name.split(".")[0] + ".py"))
+                        for p in PACKAGE.rglob("*.so")})
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -117,16 +119,17 @@ def elementary_cycles(graph: dict[str, set[str]], component: list[str]) -> list[
     return found
 
 
-def _exported(path: Path | None) -> set[str]:
+@functools.cache
+def _exported(path: Path | None) -> frozenset[str]:
     """The names a module lists in ``__all__`` (its declared interface)."""
     if path is None:
-        return set()
+        return frozenset()
     for node in ast.parse(path.read_text()).body:
         if isinstance(node, ast.Assign) and any(
                 isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
-            return {e.value for e in getattr(node.value, "elts", [])
-                    if isinstance(e, ast.Constant)}
-    return set()
+            return frozenset(e.value for e in getattr(node.value, "elts", [])
+                             if isinstance(e, ast.Constant))
+    return frozenset()
 
 
 def private_imports() -> list[str]:
