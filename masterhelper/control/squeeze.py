@@ -50,8 +50,12 @@ from .step import Step
 #: cannot make a clip of it.
 SQUEEZE_LIMIT_MARGIN = 1e-7
 
-#: PROX-QP's accuracy for the squeeze's internal moments, relative to the set-point.
-SQUEEZE_QP_ACCURACY = 1e-10
+#: PROX-QP's accuracy for the squeeze's internal moments, relative to the set-point;
+#: the polish on the active set found then makes the point exact to round-off. Not
+#: 1e-10: on ``ur5_pair_box`` at -550 N, 35 of its squeeze QPs (feasible to 3e-10)
+#: ran PROX-QP's 10 000 iterations without reaching 1e-10 and the squeeze was dropped
+#: there; at 1e-9 each converges in about 10.
+SQUEEZE_QP_ACCURACY = 1e-9
 
 
 def payload_wrench_at_tool(team: Team, model: pin.Model, data: pin.Data) -> np.ndarray:
