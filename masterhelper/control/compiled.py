@@ -42,8 +42,8 @@ is then False and ``FlatStep.routed`` names the reason):
 * ``"projection"``: a redundant arm's projection QP whose polish is degenerate
   (more active rows than unknowns, or a numerically singular KKT system);
 * ``"squeeze"``: the squeeze's QP whose polish fails its checks (the reference
-  then keeps the solver's point, known only to its 1e-10), or a realized tension
-  through an ill-conditioned Jacobian.
+  then keeps the solver's point, known only to its accuracy, 1e-9), or a
+  realized tension through an ill-conditioned Jacobian.
 
 Everything else (planar and spatial teams, absolute-angle limits, master-only,
 redundant arms, projections, squeezes) runs compiled. The choice of this
