@@ -89,8 +89,10 @@ class Allocator(Squeezing, ABC):
     @classmethod
     def create(cls, team: Team, kp=100.0, kd=20.0, *, feedback: Feedback | None = None,
                **options) -> Allocator:
-        """The allocator for this team: ``cls(...)``, or an equal faster variant that a
-        class chooses by the team's size (the cascade does)."""
+        """This class's allocator for the team: ``cls(...)``. The option ``reference``,
+        where a class declares it, is the factory's (:func:`make_controller`: this
+        class, never its compiled variant); it is checked and taken out here."""
+        pop_reference(options)
         return cls(team, kp, kd, feedback=feedback, **options)
 
     @property
@@ -174,6 +176,18 @@ def check_options(name: str, options: dict) -> None:
                                "this allocator takes no options")
 
 
+def pop_reference(options: dict) -> bool:
+    """The factory's ``reference`` option taken out of ``options`` (False if absent).
+
+    Raises:
+        InvalidValue: it is not a bool.
+    """
+    reference = options.pop("reference", False)
+    if not isinstance(reference, bool):
+        raise InvalidValue("reference", reference, "expected true or false")
+    return reference
+
+
 #: Compiled variants by allocator name: ``factory(name, team, kp, kd, feedback=...,
 #: **options)`` returning the variant, or None where it does not implement the
 #: request (:func:`register_compiled`).
@@ -222,9 +236,7 @@ def make_controller(team: Team, allocator: str = "master-helper",
     """
     cls = allocator_class(allocator)
     check_options(allocator, options)
-    reference = options.pop("reference", False)
-    if not isinstance(reference, bool):
-        raise InvalidValue("reference", reference, "expected true or false")
+    reference = pop_reference(options)
     ctrl = None
     if not reference and allocator in COMPILED:
         ctrl = COMPILED[allocator](allocator, team, kp, kd, feedback=feedback, **options)

@@ -164,17 +164,6 @@ class MasterHelperController(Allocator):
     def allocator(self) -> str:
         return self.mode
 
-    @classmethod
-    def create(cls, team, kp=100.0, kd=20.0, *, feedback=None, reference: bool = False,
-               **options):
-        """This reference implementation. ``reference`` (the option) is the factory's:
-        :func:`~masterhelper.control.allocator.make_controller` returns the compiled
-        variant (:mod:`~masterhelper.control.compiled`, equal to this one to 1e-10)
-        unless it is True."""
-        if not isinstance(reference, bool):
-            raise InvalidValue("reference", reference, "expected true or false")
-        return cls(team, kp, kd, cls.name, feedback=feedback, **options)
-
     def own_torque(self, i: int, state: TeamState, a_i: np.ndarray) -> np.ndarray:
         """Arm i's computed torque at ``a_i``: the master's with the payload (Eq. 22),
         a helper's alone (Eq. 17), shape (nv_i,) [N m]."""

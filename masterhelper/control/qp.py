@@ -155,17 +155,6 @@ class QPController(BaselineController):
         #: After :meth:`compute`: ``|G F - w_O|_inf`` of the split [N, N m].
         self.last_equality_residual = 0.0
 
-    @classmethod
-    def create(cls, team, kp=100.0, kd=20.0, *, feedback=None, reference: bool = False,
-               **options):
-        """This reference implementation. ``reference`` (the option) is the factory's:
-        :func:`~masterhelper.control.allocator.make_controller` returns the compiled
-        variant (:mod:`~masterhelper.control.qp_compiled`, equal to this one to 1e-10)
-        unless it is True."""
-        if not isinstance(reference, bool):
-            raise InvalidValue("reference", reference, "expected true or false")
-        return cls(team, kp, kd, feedback=feedback, **options)
-
     def reset(self) -> None:
         """Cold-start the next step's QP instead of warm-starting it from this one's."""
         self._initialized = False

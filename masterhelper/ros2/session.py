@@ -356,9 +356,9 @@ class ControlSession:
             return stop
         applied = [r.effort if r.effort is not None else s.tau
                    for r, s in zip(self.latest, step.arms)]
-        self._record(k, ages[0], lambda row, *common: self.rec.add(
-            row, float(self.ref.times[k]), [r.q for r in self.latest],
-            [r.v for r in self.latest], sample.q, step, *common, applied))
+        self.rec.add(self.rec.filled, float(self.ref.times[k]), [r.q for r in self.latest],
+                     [r.v for r in self.latest], sample.q, step, *self._measured(k, ages[0]),
+                     applied)
         return torques
 
     def _tick_flat(self, k: int, qs, vs, ages, where: str) -> list[np.ndarray] | None:
@@ -380,9 +380,9 @@ class ControlSession:
         torques = [tau[s].copy() for s in slices]
         applied = cat([r.effort if r.effort is not None else t
                        for r, t in zip(self.latest, torques)])
-        self._record(k, ages[0], lambda row, *common: self.rec.add_flat(
-            row, float(self.ref.times[k]), cat([r.q for r in self.latest]),
-            cat([r.v for r in self.latest]), q_d, out, *common, applied))
+        self.rec.add_flat(self.rec.filled, float(self.ref.times[k]),
+                          cat([r.q for r in self.latest]), cat([r.v for r in self.latest]), q_d,
+                          out, *self._measured(k, ages[0]), applied)
         return torques
 
     def _judge(self, unmet_norm: float, saturated: list[np.ndarray], where: str):
@@ -397,10 +397,10 @@ class ControlSession:
                              f"tolerance {self.unmet_tolerance:g} N m")
         return None
 
-    def _record(self, k: int, age: float, add) -> None:
-        """Row k of the log: ``add(row, err, res_p, res_r, wrenches, pose)`` writes it,
-        from the measured states; the error is against the reference at the master's
-        measurement instant (``age`` [s] before sample k's)."""
+    def _measured(self, k: int, age: float) -> tuple:
+        """What a log row takes from the measured states: ``(err, res_p, res_r,
+        wrenches, pose)``, the error against the reference at the master's measurement
+        instant (``age`` [s] before sample k's)."""
         team = self.team
         poses = [team.arms[i].tool_placement(r.q) * team.grasps[i].inverse()
                  for i, r in enumerate(self.latest)]
@@ -411,7 +411,7 @@ class ControlSession:
         res_r = max((float(np.linalg.norm(g[3:])) for g in gaps), default=0.0)
         wrenches = self.extra.get("wrench")
         wrenches = self._zero_wrench if wrenches is None else np.asarray(wrenches)
-        add(self.rec.filled, err, res_p, res_r, wrenches, pose)
+        return err, res_p, res_r, wrenches, pose
 
     def _object_reference(self, k: int, age: float) -> pin.SE3:
         """The reference object pose ``age`` [s] before sample k (interpolated on SE(3)
