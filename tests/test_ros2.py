@@ -379,6 +379,10 @@ def _loop_once(ros, collect, out: Path) -> tuple[int, list[str], list[str], list
             try:  # a reply can be lost while the service's reply path is still matching
                 reply = client.call(Trigger.Request(), timeout_sec=3)
             except TimeoutError:
+                # The request may have started it and only the reply got lost: the node
+                # says each start on stderr, so no second request then.
+                if any("started: " in line for line in ctrl.lines) or ctrl.p.poll() is not None:
+                    break
                 if attempt % 10 == 0:  # a client whose reply path never matched: anew
                     ros.destroy_client(client)
                     client = ros.create_client(Trigger, "/masterhelper/start")
@@ -388,7 +392,8 @@ def _loop_once(ros, collect, out: Path) -> tuple[int, list[str], list[str], list
                 break
             time.sleep(0.1)
         ros.destroy_client(client)
-        assert reply is not None and reply.success, (reply, ctrl.lines[-5:], sim.lines[-5:])
+        assert (reply is not None and reply.success) or any(
+            "started: " in line for line in ctrl.lines), (reply, ctrl.lines[-5:], sim.lines[-5:])
         # The node says each start reply on stderr, the first as it was given.
         started = ctrl.wait_line(r"started: ")
         assert re.search(r"started: .* rad from the start pose \(tolerance 0.01 rad\)", started)
