@@ -20,6 +20,10 @@ $(STAMP): pyproject.toml CMakeLists.txt $(wildcard src/*.cpp) $(wildcard src/*.h
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -c 'import sys, tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["build-system"]["requires"]))' > $(VENV)/build-requirements.txt
 	$(PY) -m pip install --quiet -r $(VENV)/build-requirements.txt
+	@# With --no-build-isolation below, a dependency published only as an sdist
+	@# (empy, under the ROS 2 message packages) is built in this venv, whose
+	@# setuptools needs the wheel package for it.
+	$(PY) -m pip install --quiet wheel
 	$(PY) -m pip install --quiet --no-build-isolation -e '.[test,bench,ros2]'
 	touch $(STAMP)
 
