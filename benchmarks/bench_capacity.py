@@ -9,6 +9,7 @@ Times ``masterhelper capacity SCENARIO`` against ``masterhelper run SCENARIO
 * as two commands (``python -m masterhelper ...``, start-up included), wall,
   median of ``--repeats``.
 
+``--no-plots`` times ``capacity --no-plots`` (no PNG, as lean as the run),
 ``--every-step`` times capacity with every allocator step made (the affine table
 of ``app/capacity_affine.py`` off), ``--reference`` with the ``qp`` allocator's
 Python reference instead of its compiled split (``control.options.qp.reference =
@@ -18,7 +19,7 @@ with the numbers (the machine is shared).
 Usage::
 
     python benchmarks/bench_capacity.py [--scenario ur5_pair_box] [--repeats 3]
-        [--no-commands] [--every-step] [--reference] [--json out.json]
+        [--no-commands] [--every-step] [--reference] [--no-plots] [--json out.json]
 """
 
 from __future__ import annotations
@@ -66,6 +67,8 @@ def bench(argv: list[str] | None = None) -> int:
                     help="capacity with every step made (Evaluator.AFFINE off)")
     ap.add_argument("--reference", action="store_true",
                     help="capacity with the Python qp reference (control.options.qp.reference)")
+    ap.add_argument("--no-plots", action="store_true",
+                    help="capacity with --no-plots (no PNG, as the lean run it is timed against)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     if args.every_step and not args.no_commands:
@@ -74,6 +77,7 @@ def bench(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench-capacity-"))
     count = iter(range(10 ** 6))
     extra = ["--set", "control.options.qp.reference=true"] if args.reference else []
+    extra += ["--no-plots"] if args.no_plots else []
 
     def cap_argv():
         return ["capacity", args.scenario, "--out", str(tmp / f"c{next(count)}"), *extra]
@@ -93,7 +97,7 @@ def bench(argv: list[str] | None = None) -> int:
     med = {k: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v))
            for k, v in rows.items()}
     out = {"scenario": args.scenario, "every_step": args.every_step,
-           "reference": args.reference,
+           "reference": args.reference, "no_plots": args.no_plots,
            "in_process": {k: {"wall_s": w, "cpu_s": c} for k, (w, c) in med.items()},
            "in_process_ratio_wall": med["capacity"][0] / med["run"][0],
            "in_process_ratio_cpu": med["capacity"][1] / med["run"][1]}

@@ -156,6 +156,25 @@ def test_cli_json_format(tmp_path, capsys):
     assert "unbounded" in printed and "master-only" in printed
 
 
+def test_cli_no_plots_writes_the_json_alone_with_the_same_results(tmp_path, capsys):
+    args = ["capacity", "paper_planar", "--set", "simulation.duration=0.4",
+            "--allocator", "master-only"]
+    assert main([*args, "--out", str(tmp_path / "plots")]) == 0
+    assert main([*args, "--no-plots", "--out", str(tmp_path / "lean")]) == 0
+    assert sorted(p.name for p in (tmp_path / "lean").iterdir()) == ["capacity.json"]
+    with_plot, lean = (json.loads((tmp_path / d / "capacity.json").read_text())
+                       for d in ("plots", "lean"))
+    assert lean["allocators"] == with_plot["allocators"]
+    assert "capacity_margin.png" not in capsys.readouterr().out.splitlines()[-1]
+
+
+def test_cli_help_shows_the_tolerance_as_a_percentage(capsys):
+    with pytest.raises(SystemExit):
+        main(["capacity", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "bisected to 0.1 %)" in text and "%%" not in text
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--allocator", "master-helpr"], "'master-helper'"),
     (["--order", "best"], "'best'"),

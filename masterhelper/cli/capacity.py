@@ -30,7 +30,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     help_ = ("the largest payload each allocator carries along the reference (no simulation: "
              "allocators evaluated on the planned states, mass bisected to 0.1 %%); "
              "write capacity.json and capacity_margin.png")
-    p = add_scenario_arguments(subparsers.add_parser("capacity", help=help_, description=help_))
+    # argparse %-formats a subcommand's help (its line in `masterhelper --help`) but
+    # not its description.
+    p = add_scenario_arguments(subparsers.add_parser("capacity", help=help_,
+                                                     description=help_ % {}))
     p.add_argument("--allocator", action="extend", nargs="+", metavar="NAME",
                    help="allocators to evaluate (default: every registered one)")
     p.add_argument("--order", metavar="auto",
@@ -38,6 +41,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "master-helper capacity (every order for m <= 5, pairwise-swap local "
                    "search beyond)")
     p.add_argument("--json", metavar="FILE", help="also write the JSON here")
+    p.add_argument("--no-plots", action="store_true",
+                   help="skip capacity_margin.png (the PNG of each allocator's torque "
+                   "margins at its capacity)")
     add_output_arguments(p, "runs/<name>-capacity")
     return p
 
@@ -59,8 +65,9 @@ def run(args: argparse.Namespace) -> int:
     data = report.as_json()
     data["provenance"] = provenance(sc, getattr(args, "command_line", None))
     with staged_dir(out) as tmp:
-        files = [write_json(tmp / "capacity.json", data),
-                 write_margin_plot(tmp / "capacity_margin.png", report)]
+        files = [write_json(tmp / "capacity.json", data)]
+        if not args.no_plots:
+            files.append(write_margin_plot(tmp / "capacity_margin.png", report))
     report.files = [out / f.name for f in files]
     if args.json:
         Path(args.json).resolve().parent.mkdir(parents=True, exist_ok=True)
