@@ -174,7 +174,11 @@ class Team:
         Returns:
             The internal part of each arm's wrench, in O, shape (..., m, dim).
         """
-        in_object = np.einsum("mij,...mj->...mi", self.grasp_duals, wrenches)
+        wrenches = np.asarray(wrenches)
+        # One matrix product per arm over all leading axes (an einsum or a stacked
+        # matmul of 6 x 6 blocks costs several times more on a whole log).
+        in_object = np.stack([wrenches[..., i, :] @ dual.T
+                              for i, dual in enumerate(self.grasp_duals)], axis=-2)
         return in_object - in_object.mean(axis=-2, keepdims=True)
 
     # --------------------------------------------------- augmented model

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,18 +24,25 @@ def load_share_norms(team: Team, wrenches: np.ndarray) -> tuple[np.ndarray, np.n
     Returns:
         ``(force, torque)``, each of shape ``wrenches.shape[:-2]``.
     """
-    internal = team.internal_wrench(wrenches)
-    return (np.linalg.norm(internal[..., team.force_rows], axis=-1).max(axis=-1),
-            np.linalg.norm(internal[..., team.torque_rows], axis=-1).max(axis=-1))
+    squared = np.square(team.internal_wrench(wrenches))
+    return (np.sqrt(squared[..., team.force_rows].sum(axis=-1)).max(axis=-1),
+            np.sqrt(squared[..., team.torque_rows].sum(axis=-1)).max(axis=-1))
+
+
+#: Each team's virtual linkage, made on first use: a team's grasps are fixed when it
+#: is made (as its ``grasp_duals``), and every run's Recorder asks for it.
+_LINKAGES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def team_linkage(team: Team) -> VirtualLinkage | None:
     """The team's virtual linkage, or None for grasps that have none (three or
     more on one line, or two that coincide): such teams log no tensions."""
-    try:
-        return VirtualLinkage.of(team)
-    except (DegenerateLinkage, CoincidentGrasps):
-        return None
+    if team not in _LINKAGES:
+        try:
+            _LINKAGES[team] = VirtualLinkage.of(team)
+        except (DegenerateLinkage, CoincidentGrasps):
+            _LINKAGES[team] = None
+    return _LINKAGES[team]
 
 
 @dataclass
