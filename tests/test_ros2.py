@@ -258,6 +258,13 @@ class Proc:
         self._reader.join(10)
         return self.p.returncode, out
 
+    def exited(self) -> bool:
+        """Whether the process has exited; if so, every line it said has been read."""
+        if self.p.poll() is None:
+            return False
+        self._reader.join(10)
+        return True
+
     def kill(self):
         if self.p.poll() is None:
             self.p.kill()
@@ -381,7 +388,7 @@ def _loop_once(ros, collect, out: Path) -> tuple[int, list[str], list[str], list
             except TimeoutError:
                 # The request may have started it and only the reply got lost: the node
                 # says each start on stderr, so no second request then.
-                if any("started: " in line for line in ctrl.lines) or ctrl.p.poll() is not None:
+                if ctrl.exited() or any("started: " in line for line in ctrl.lines):
                     break
                 if attempt % 10 == 0:  # a client whose reply path never matched: anew
                     ros.destroy_client(client)
@@ -393,7 +400,8 @@ def _loop_once(ros, collect, out: Path) -> tuple[int, list[str], list[str], list
             time.sleep(0.1)
         ros.destroy_client(client)
         assert (reply is not None and reply.success) or any(
-            "started: " in line for line in ctrl.lines), (reply, ctrl.lines[-5:], sim.lines[-5:])
+            "started: " in line for line in ctrl.lines), "\n".join(
+                [f"reply {reply}; controller:", *ctrl.lines, "sim:", *sim.lines])
         # The node says each start reply on stderr, the first as it was given.
         started = ctrl.wait_line(r"started: ")
         assert re.search(r"started: .* rad from the start pose \(tolerance 0.01 rad\)", started)
