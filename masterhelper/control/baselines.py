@@ -1,4 +1,4 @@
-"""Load-sharing allocators: the master–helper cascade and its baselines.
+"""The master–helper cascade's baselines: allocators that split the object wrench.
 
 Every allocator has the interface of :class:`~masterhelper.control.allocator.Allocator`.
 The baselines share one structure. Each arm runs the cascade's feedback
