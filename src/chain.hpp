@@ -31,27 +31,24 @@ struct Chain {
         nb::handle constraint_datas_h, nb::handle settings_h);
 };
 
-// integrators.project: `iterations` Gauss-Newton steps on log6(c1Mc2) = 0 in the
-// kinetic-energy metric, then the velocity's constraint-violating part removed,
-// by solves with Pinocchio's factorization of the KKT matrix [[-mu I, J], [J^T, M]]
-// (mu = `regularization`); J before the last step where the task rows' residual
-// there was at most `tolerance`. Leaves data's placements and the constraint
-// datas at the result.
+// integrators.project_velocity and project_position: the closure projection on the
+// factorization of the KKT matrix [[-mu I, J], [J^T, M]] that the last
+// constraintDynamics call left in data.constraint_chol (mu = the solver settings'),
+// so that it adds no factorization of its own.
 class ClosureProjector {
  public:
-  ClosureProjector(Chain &c, std::vector<int> rows, int iterations, double tolerance,
-                   double regularization);
-  void project(VectorXd &q, VectorXd &v);
+  explicit ClosureProjector(Chain &c);
+  // v <- v - W J^T S^-1 J v, with M, J of the last call (its configuration).
+  void project_velocity(VectorXd &v);
+  // One Gauss-Newton step on log6(c1Mc2) = 0 from q (kinematics computed here), then
+  // data's placements and the constraint datas left at the result.
+  void project_position(VectorXd &q);
 
  private:
   // integrators.closure_residual: r6_ from data's placements (constraint datas updated).
   void residual();
 
   Chain &c_;
-  std::vector<int> rows_;
-  int iterations_;
-  double tolerance_, regularization_;
-  pinocchio::ConstraintCholeskyDecompositionTpl<double, 0> kkt_;
   VectorXd r6_, rhs_, q_next_;
 };
 
@@ -59,12 +56,12 @@ class ClosureProjector {
 // with joint friction -viscous v - coulomb tanh(v / velocity_scale) on `arms`.
 class RkStepper {
  public:
-  RkStepper(Chain &c, const MatrixXd &A, const VectorXd &b, std::vector<int> rows,
-            std::vector<int> arms, double viscous, double coulomb, double velocity_scale,
-            int iterations, double tolerance, double regularization);
-  // n steps of size h from (q, v) under the held tau; q, v updated in place,
-  // lambda_mean set to the b-weighted mean of lambda_c, (6 n_constraints,); data's
-  // placements and the constraint datas left at the new q.
+  RkStepper(Chain &c, const MatrixXd &A, const VectorXd &b, std::vector<int> arms,
+            double viscous, double coulomb, double velocity_scale);
+  // n steps of size h from (q, v) under the held tau; q, v updated in place (v as a
+  // step leaves it: its projection is the next step's), lambda_mean set to the
+  // b-weighted mean of lambda_c, (6 n_constraints,); data's placements and the
+  // constraint datas left at the new q.
   void run(VectorXd &q, VectorXd &v, const VectorXd &tau, double h, int n,
            VectorXd &lambda_mean);
 

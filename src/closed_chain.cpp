@@ -3,22 +3,20 @@
 //
 //   substeps     <- the "euler" loop of ClosedChain.advance (semi-implicit Euler,
 //                   the constraints' own Baumgarte terms)
-//   rk_substeps  <- masterhelper/sim/integrators.py: rk_substeps and project
-//                   (projected explicit Runge-Kutta)
+//   rk_substeps  <- masterhelper/sim/integrators.py: rk_substeps, project_velocity,
+//                   project_position (projected explicit Runge-Kutta)
 //
 // Both run on the pin.Model / pin.Data / constraint objects created in Python
 // (taken through the pin wheel's own boost::python converters) and leave them as
 // the Python specification leaves them. All dynamics and spatial algebra come
-// from Pinocchio: constraintDynamics, integrate, dDifference, crba (WORLD
-// convention: with the joint Jacobians), computeJointJacobians, forwardKinematics,
-// the constraints' calc, log6, and the projection's KKT solves with
-// ConstraintCholeskyDecomposition.
+// from Pinocchio: constraintDynamics, integrate, dDifference,
+// forwardKinematics, the constraints' calc, log6, and the projection's solves
+// with the KKT factorization each constraintDynamics call leaves in
+// data.constraint_chol (ConstraintCholeskyDecomposition).
 
 // Pinocchio first: it sets the Boost.MPL limits that boost::python then uses.
 #include <pinocchio/fwd.hpp>
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
-#include <pinocchio/algorithm/crba.hpp>
-#include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/constraint-cholesky.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
@@ -78,50 +76,34 @@ void euler_substeps(Chain &c, VectorXd &q, VectorXd &v, const VectorXd &tau, dou
   lambda_mean /= double(n);
 }
 
-ClosureProjector::ClosureProjector(Chain &c, std::vector<int> rows, int iterations,
-                                   double tolerance, double regularization)
-    : c_(c), rows_(std::move(rows)), iterations_(iterations), tolerance_(tolerance),
-      regularization_(regularization), kkt_(c.model, c.data, c.cmodels, c.cdatas) {
-  if (!(tolerance >= 0.0)) throw std::invalid_argument("tolerance: >= 0 expected");
-  if (!(regularization > 0.0)) throw std::invalid_argument("regularization: > 0 expected");
+ClosureProjector::ClosureProjector(Chain &c) : c_(c) {
   r6_.setZero(6 * c.cmodels.size());
   rhs_.setZero(r6_.size() + c.model.nv);
   q_next_.setZero(c.model.nq);
 }
 
-void ClosureProjector::project(VectorXd &q, VectorXd &v) {
+void ClosureProjector::project_velocity(VectorXd &v) {
+  Data &data = c_.data;
+  const Eigen::Index nc = r6_.size(), nv = c_.model.nv;
+  rhs_.head(nc).setZero();
+  rhs_.tail(nv).noalias() = data.M.selfadjointView<Eigen::Upper>() * v;
+  data.constraint_chol.solveInPlace(rhs_);  // (., v - W J^T S^-1 J v)
+  v = rhs_.tail(nv);
+}
+
+void ClosureProjector::project_position(VectorXd &q) {
   const Model &model = c_.model;
   Data &data = c_.data;
   const Eigen::Index nc = r6_.size(), nv = model.nv;
-  // The mass matrix, and with it (WORLD convention) the placements and joint
-  // Jacobians at q that the residual and the factorization read.
-  pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+  pinocchio::forwardKinematics(model, data, q);
   residual();
-  kkt_.compute(model, data, c_.cmodels, c_.cdatas, regularization_);
-  bool at_q = true;  // whether data's kinematics (and kkt_) are at the current q
-  for (int it = 0; it < iterations_; ++it) {
-    rhs_.head(nc) = r6_;
-    rhs_.tail(nv).setZero();
-    kkt_.solveInPlace(rhs_);  // (., W J^T S^-1 r)
-    pinocchio::integrate(model, q, rhs_.tail(nv), q_next_);
-    q.swap(q_next_);
-    at_q = false;
-    double task = 0.0;
-    for (int i : rows_) task = std::max(task, std::abs(r6_[i]));
-    if (it == iterations_ - 1 && task <= tolerance_) break;
-    pinocchio::computeJointJacobians(model, data, q);
-    residual();
-    kkt_.compute(model, data, c_.cmodels, c_.cdatas, regularization_);  // data.M: still M(q0)
-    at_q = true;
-  }
-  rhs_.head(nc).setZero();
-  rhs_.tail(nv).noalias() = data.M.selfadjointView<Eigen::Upper>() * v;
-  kkt_.solveInPlace(rhs_);  // (., v - W J^T S^-1 J v)
-  v = rhs_.tail(nv);
-  if (!at_q) {  // the placements and c1Mc2 at the result
-    pinocchio::forwardKinematics(model, data, q);
-    for (size_t k = 0; k < c_.cmodels.size(); ++k) c_.cmodels[k].calc(model, data, c_.cdatas[k]);
-  }
+  rhs_.head(nc) = r6_;
+  rhs_.tail(nv).setZero();
+  data.constraint_chol.solveInPlace(rhs_);  // (., W J^T S^-1 r)
+  pinocchio::integrate(model, q, rhs_.tail(nv), q_next_);
+  q.swap(q_next_);
+  pinocchio::forwardKinematics(model, data, q);  // the placements and c1Mc2 at the result
+  for (size_t k = 0; k < c_.cmodels.size(); ++k) c_.cmodels[k].calc(model, data, c_.cdatas[k]);
 }
 
 void ClosureProjector::residual() {
@@ -145,17 +127,14 @@ std::vector<int> checked_indices(const InIndex &idx, int64_t size, const char *w
   return out;
 }
 
-RkStepper::RkStepper(Chain &c, const MatrixXd &A, const VectorXd &b, std::vector<int> rows,
-                     std::vector<int> arms, double viscous, double coulomb,
-                     double velocity_scale, int iterations, double tolerance,
-                     double regularization)
+RkStepper::RkStepper(Chain &c, const MatrixXd &A, const VectorXd &b, std::vector<int> arms,
+                     double viscous, double coulomb, double velocity_scale)
     : c_(c), A_(A), b_(b), arms_(std::move(arms)), viscous_(viscous), coulomb_(coulomb),
       velocity_scale_(velocity_scale), frictional_(viscous > 0.0 || coulomb > 0.0),
-      projector_(c, std::move(rows), iterations, tolerance, regularization) {
+      projector_(c) {
   const Eigen::Index s = b.size();
   if (s < 1 || A.rows() != s || A.cols() != s)
     throw std::invalid_argument("A, b: a tableau of s stages needs A (s, s) and b (s,)");
-  if (iterations < 0) throw std::invalid_argument("iterations: >= 0 expected");
   if (frictional_ && !(velocity_scale > 0.0))
     throw std::invalid_argument("velocity_scale: > 0 expected");
   const Eigen::Index nq = c.model.nq, nv = c.model.nv;
@@ -197,7 +176,9 @@ void RkStepper::run(VectorXd &q, VectorXd &v, const VectorXd &tau, double h, int
                                                   c_.cdatas, c_.settings);
       lambda += b_(i) * data.lambda_c;
       if (i == 0) {
-        dq_.col(i) = vi_;
+        // The step's velocity onto J(q) v = 0, with this call's factorization at q.
+        projector_.project_velocity(v);
+        dq_.col(i) = v;
       } else {
         pinocchio::dDifference(model, q, qi_, Jd_, pinocchio::ARG1);
         dq_.col(i).noalias() = Jd_ * vi_;
@@ -212,7 +193,8 @@ void RkStepper::run(VectorXd &q, VectorXd &v, const VectorXd &tau, double h, int
     incr_ *= h;
     v_end_ = v + h * v_end_;
     pinocchio::integrate(model, q, incr_, q_end_);
-    projector_.project(q_end_, v_end_);
+    // The positions back onto the closures, with the last stage's factorization.
+    projector_.project_position(q_end_);
     q.swap(q_end_);
     v.swap(v_end_);
   }
@@ -264,9 +246,8 @@ void substeps(nb::handle model_h, nb::handle data_h, nb::handle constraints_h,
 // integrators.rk_substeps: n projected explicit Runge-Kutta steps of size h.
 void rk_substeps(nb::handle model_h, nb::handle data_h, nb::handle constraints_h,
                  nb::handle constraint_datas_h, nb::handle settings_h, InVec q_in, InVec v_in,
-                 InVec tau_in, double h, int n, InMatrix A_in, InVec b_in, InIndex rows,
-                 InIndex arms_in, double viscous, double coulomb, double velocity_scale,
-                 int iterations, double tolerance, double regularization, OutVec q_out,
+                 InVec tau_in, double h, int n, InMatrix A_in, InVec b_in, InIndex arms_in,
+                 double viscous, double coulomb, double velocity_scale, OutVec q_out,
                  OutVec v_out, OutVec lambda_mean) {
   Chain c(model_h, data_h, constraints_h, constraint_datas_h, settings_h);
   check_state(c, q_in, v_in, tau_in, q_out, v_out, lambda_mean, n);
@@ -278,10 +259,8 @@ void rk_substeps(nb::handle model_h, nb::handle data_h, nb::handle constraints_h
   for (Eigen::Index i = 0; i < s; ++i)
     for (Eigen::Index j = 0; j < s; ++j) A(i, j) = A_in(i, j);
   const VectorXd b = Eigen::Map<const VectorXd>(b_in.data(), s);
-  mh::RkStepper stepper(c, A, b,
-                        mh::checked_indices(rows, 6 * int64_t(c.cmodels.size()), "rows"),
-                        mh::checked_indices(arms_in, nv, "arms"), viscous, coulomb,
-                        velocity_scale, iterations, tolerance, regularization);
+  mh::RkStepper stepper(c, A, b, mh::checked_indices(arms_in, nv, "arms"), viscous, coulomb,
+                        velocity_scale);
   VectorXd q = Eigen::Map<const VectorXd>(q_in.data(), nq);
   VectorXd v = Eigen::Map<const VectorXd>(v_in.data(), nv);
   const VectorXd tau = Eigen::Map<const VectorXd>(tau_in.data(), nv);
@@ -304,9 +283,8 @@ void register_closed_chain(nb::module_ &mod) {
   mod.def("rk_substeps", &rk_substeps, nb::arg("model"), nb::arg("data"),
           nb::arg("constraints"), nb::arg("constraint_datas"), nb::arg("settings"), nb::arg("q"),
           nb::arg("v"), nb::arg("tau"), nb::arg("h"), nb::arg("n"), nb::arg("A"), nb::arg("b"),
-          nb::arg("rows"), nb::arg("arms"), nb::arg("viscous"), nb::arg("coulomb"),
-          nb::arg("velocity_scale"), nb::arg("iterations"), nb::arg("tolerance"),
-          nb::arg("regularization"), nb::arg("q_out").noconvert(), nb::arg("v_out").noconvert(),
+          nb::arg("arms"), nb::arg("viscous"), nb::arg("coulomb"), nb::arg("velocity_scale"),
+          nb::arg("q_out").noconvert(), nb::arg("v_out").noconvert(),
           nb::arg("lambda_mean").noconvert(),
           "The closed chain's projected Runge-Kutta steps for one control period "
           "(masterhelper.sim.integrators.rk_substeps).");

@@ -43,10 +43,9 @@ class RunLoop {
   RunLoop(nb::object cascade, nb::object route, nb::handle model, nb::handle data,
           nb::handle constraints, nb::handle constraint_datas, nb::handle settings,
           int64_t object_joint, InIndex task_rows, nb::dict arrays, bool runge_kutta,
-          InMatrix A, InVec b, InIndex closure_rows, InIndex arm_velocities, double viscous,
-          double coulomb, double velocity_scale, int iterations, double tolerance,
-          double regularization, double h, int periods,
-          double max_residual, bool squeezed, double hold)
+          InMatrix A, InVec b, InIndex arm_velocities, double viscous, double coulomb,
+          double velocity_scale, double h, int periods, double max_residual, bool squeezed,
+          double hold)
       : cascade_(std::move(cascade)), route_(std::move(route)),
         chain_(model, data, constraints, constraint_datas, settings),
         runge_kutta_(runge_kutta), h_(h), periods_(periods), max_residual_(max_residual),
@@ -130,9 +129,8 @@ class RunLoop {
         for (Eigen::Index j = 0; j < s; ++j) A_(i, j) = A(i, j);
       stepper_ = std::make_unique<RkStepper>(
           chain_, A_, Eigen::Map<const VectorXd>(b.data(), s),
-          checked_indices(closure_rows, 6 * int64_t(m_), "closure_rows"),
           checked_indices(arm_velocities, nv_, "arm_velocities"), viscous, coulomb,
-          velocity_scale, iterations, tolerance, regularization);
+          velocity_scale);
     }
   }
 
@@ -285,15 +283,12 @@ void register_run_loop(nb::module_ &mod) {
                       "chunks (masterhelper.sim.compiled_run).")
       .def(nb::init<nb::object, nb::object, nb::handle, nb::handle, nb::handle, nb::handle,
                     nb::handle, int64_t, InIndex, nb::dict, bool, InMatrix, InVec, InIndex,
-                    InIndex, double, double, double, int, double, double, double, int, double,
-                    bool, double>(),
+                    double, double, double, double, int, double, bool, double>(),
            nb::arg("cascade"), nb::arg("route"), nb::arg("model"), nb::arg("data"),
            nb::arg("constraints"), nb::arg("constraint_datas"), nb::arg("settings"),
            nb::arg("object_joint"), nb::arg("task_rows"), nb::arg("arrays"),
-           nb::arg("runge_kutta"), nb::arg("A"), nb::arg("b"), nb::arg("closure_rows"),
-           nb::arg("arm_velocities"), nb::arg("viscous"), nb::arg("coulomb"),
-           nb::arg("velocity_scale"), nb::arg("iterations"), nb::arg("tolerance"),
-           nb::arg("regularization"), nb::arg("h"),
+           nb::arg("runge_kutta"), nb::arg("A"), nb::arg("b"), nb::arg("arm_velocities"),
+           nb::arg("viscous"), nb::arg("coulomb"), nb::arg("velocity_scale"), nb::arg("h"),
            nb::arg("periods"),
            nb::arg("max_residual"), nb::arg("squeezed"), nb::arg("hold"))
       .def("run", &RunLoop::run, nb::arg("k0"), nb::arg("k_end"), nb::arg("seconds"),

@@ -22,10 +22,10 @@ from masterhelper.control.state import ReferenceSample, TeamState
 from masterhelper.errors import InvalidValue
 from masterhelper.sim import ClosedChain, Simulator, baumgarte_for
 from masterhelper.sim.integrators import (
-    PROJECTION_TOLERANCE,
     TABLEAUS,
     closure,
-    project,
+    project_position,
+    project_velocity,
     rk_substeps,
 )
 from masterhelper.sim.plant import JointFriction
@@ -107,74 +107,77 @@ def test_advance_runs_the_compiled_loop_or_its_specification(cases):
     assert adv.wrenches.shape == (2, 6)
 
 
-def test_projection_lands_on_the_manifold_and_keeps_admissible_motion(cases):
+def _dynamics_at(chain, q, v):
+    """One pin.constraintDynamics call at (q, v), no torque: the factorization the
+    projections solve with."""
+    pin.constraintDynamics(chain.model, chain.data, q, v, np.zeros(chain.model.nv),
+                           chain.constraints, chain.constraint_datas, chain.settings)
+
+
+def test_the_velocity_projection_keeps_admissible_motion_and_removes_the_rest(cases):
     sc, ref = cases["ur5_pair_box"]
     chain = ClosedChain(sc.team)
     q, v = chain.state_on_reference(ref, 10)
-    rng = np.random.default_rng(0)
-    # An admissible velocity (J v = 0) is left alone; an inadmissible part removed.
     _, J = closure(chain, q)
-    assert np.abs(J @ v).max() < 1e-9
-    q_off = pin.integrate(chain.model, q, 1e-4 * rng.standard_normal(chain.model.nv))
-    v_off = v + 0.1 * rng.standard_normal(chain.model.nv)
-    r0, J0 = closure(chain, q_off)
-    assert np.abs(r0).max() > 1e-5 and np.abs(J0 @ v_off).max() > 1e-2
-    qp, vp = project(chain, q_off, v_off)
-    r1, J = closure(chain, qp)
-    assert np.abs(r1).max() < 10 * np.abs(r0).max() ** 2  # Gauss-Newton: quadratic
-    assert np.abs(J @ vp).max() < 1e-12
-    # Kinetic-energy metric: the removed velocity is M-orthogonal to every admissible
-    # one (M at the unprojected state, J at the projected one, as the projection takes them).
-    M = pin.crba(chain.model, chain.data, q_off)
+    assert np.abs(J @ v).max() < 1e-12
+    # An admissible velocity (J v = 0) is left alone.
+    _dynamics_at(chain, q, v)
+    np.testing.assert_allclose(project_velocity(chain, v), v, rtol=0, atol=1e-12)
+    # An inadmissible part is removed (to the solver's regularisation, mu = 1e-9).
+    v_off = v + 0.1 * np.random.default_rng(0).standard_normal(chain.model.nv)
+    assert np.abs(J @ v_off).max() > 1e-2
+    _dynamics_at(chain, q, v_off)
+    vp = project_velocity(chain, v_off)
+    assert np.abs(J @ vp).max() < 1e-7 * np.abs(J @ v_off).max()
+    # Kinetic-energy metric: the removed velocity is M-orthogonal to every admissible one.
+    M = pin.crba(chain.model, chain.data, q)
     admissible = np.linalg.svd(J)[2][J.shape[0]:].T  # basis of ker J, (nv, nv - nc)
     np.testing.assert_allclose(admissible.T @ M @ (v_off - vp), 0.0, atol=1e-9)
-    qp, vp = project(chain, qp, vp)
-    r, J = closure(chain, qp)
-    assert np.abs(r).max() < 1e-13
-    assert np.abs(J @ vp).max() < 1e-12
-    # On the manifold already, the projection changes nothing.
-    q2, v2 = project(chain, q, v)
-    assert np.abs(pin.difference(chain.model, q, q2)).max() < 1e-13
-    np.testing.assert_allclose(v2, v, rtol=0, atol=1e-12)
 
 
-def test_projection_below_the_tolerance_takes_one_jacobian_pass(cases):
-    """A drift below PROJECTION_TOLERANCE (a step's, ~1e-11 on the paper case): the
-    velocity is projected with the Jacobian at the unprojected configuration, and
-    what that leaves at the projected one is of the order of the drift times |v|;
-    the data are left at the projected configuration all the same."""
+def test_the_position_step_contracts_the_closure_residual(cases):
+    """With the factorization at the configuration itself, Gauss-Newton: quadratic;
+    with one made a little away (a step's last stage), still a large contraction.
+    The data are left at the result."""
     sc, ref = cases["ur5_pair_box"]
     chain = ClosedChain(sc.team)
     q, v = chain.state_on_reference(ref, 10)
     rng = np.random.default_rng(1)
-    q_off = pin.integrate(chain.model, q, 1e-10 * rng.standard_normal(chain.model.nv))
-    v_off = v + 0.1 * rng.standard_normal(chain.model.nv)
-    r0, J0 = closure(chain, q_off)
-    assert 1e-12 < np.abs(r0).max() <= PROJECTION_TOLERANCE
-    qp, vp = project(chain, q_off, v_off)
-    residuals = chain.constraint_residuals()  # what the data were left at
-    r1, J1 = closure(chain, qp)
-    assert np.abs(r1).max() < 1e-14
-    assert residuals == pytest.approx(chain.constraint_residuals(), rel=1e-6, abs=1e-15)
-    assert np.abs(J0 @ vp).max() < 1e-12  # projected with J at q_off
-    left = np.abs(J1 @ vp).max()
-    assert left < 10 * np.abs(r0).max() * max(1.0, np.abs(v_off).max())
-    # The exact two-pass projection (tolerance 0) differs from it by as little.
-    exact = ClosedChain(sc.team)
-    _, v_exact = _project_exactly(exact, q_off, v_off)
-    np.testing.assert_allclose(vp, v_exact, rtol=0, atol=10 * np.abs(r0).max())
+    q_off = pin.integrate(chain.model, q, 1e-6 * rng.standard_normal(chain.model.nv))
+    r0 = np.abs(closure(chain, q_off)[0]).max()
+    assert r0 > 1e-7
+    _dynamics_at(chain, q_off, v)
+    q1 = project_position(chain, q_off)
+    left = chain.constraint_residuals()
+    r1 = np.abs(closure(chain, q1)[0]).max()
+    assert r1 < 10 * r0 ** 2
+    assert left == pytest.approx(chain.constraint_residuals(), rel=1e-6, abs=1e-15)
+    q_near = pin.integrate(chain.model, q, 1e-3 * rng.standard_normal(chain.model.nv))
+    _dynamics_at(chain, q_near, v)
+    r2 = np.abs(closure(chain, project_position(chain, q_off))[0]).max()
+    assert r2 < 1e-2 * r0
 
 
-def _project_exactly(chain, q, v):
-    """project() with the velocity always at the projected configuration."""
-    M = pin.crba(chain.model, chain.data, q)
-    L = np.linalg.cholesky(M)
-    r, J = closure(chain, q)
-    WJt = np.linalg.solve(L.T, np.linalg.solve(L, J.T))
-    q = pin.integrate(chain.model, q, WJt @ np.linalg.solve(J @ WJt, r))
-    _, J = closure(chain, q)
-    WJt = np.linalg.solve(L.T, np.linalg.solve(L, J.T))
-    return q, v - WJt @ np.linalg.solve(J @ WJt, J @ v)
+@pytest.mark.parametrize("name", ["paper_planar", "ur5_pair_box"])
+def test_between_steps_the_state_is_on_the_closures(cases, name):
+    """Along a run, every state a period leaves is on the loop closures to round-off
+    in its positions; its velocity is off ``J v = 0`` by one step's drift at most
+    (the next step's first act removes it), far below what a step's drift would
+    grow to unprojected."""
+    sc, ref = cases[name]
+    chain, free = ClosedChain(sc.team), ClosedChain(sc.team)
+    ctrl = controller_for(sc)
+    chain.reset_on_reference(ref, 0)
+    worst_r = worst_jv = 0.0
+    for k in range(25):
+        qs, vs = chain.measure()
+        step = ctrl.allocate(TeamState(sc.team, qs, vs), ReferenceSample.of(ref, k))
+        chain.advance(step.torques, sc.control_dt, sc.sim_dt)
+        r, J = closure(free, chain.q)
+        worst_r = max(worst_r, np.abs(r).max())
+        worst_jv = max(worst_jv, np.abs(J @ chain.v).max())
+    assert worst_r < 1e-13
+    assert worst_jv < 1e-11
 
 
 def test_unknown_integrator_is_a_named_error(cases):

@@ -27,9 +27,6 @@ from ..native import _cascade
 from .integrators import (
     DEFAULT_INTEGRATOR,
     INTEGRATORS,
-    PROJECTION_ITERATIONS,
-    PROJECTION_MU,
-    PROJECTION_TOLERANCE,
     TABLEAUS,
     residual_rows,
     rk_substeps,
@@ -123,9 +120,6 @@ class ClosedChain(Plant):
             self.constraint_datas.append(cm.createData())
         pin.initConstraintDynamics(model, self.data, self.constraints, self.constraint_datas)
         self.settings = pin.ProximalSettings(accuracy, mu, max_iter)
-        #: The projection's KKT factorization (:func:`~masterhelper.sim.integrators.project`).
-        self.projection_kkt = pin.ConstraintCholeskyDecomposition(
-            model, self.data, self.constraints, self.constraint_datas)
         #: Indices of the arms' joint velocities in the full vector.
         self.arm_velocities = np.concatenate([np.arange(s.start, s.stop)
                                               for s in self.v_slices])
@@ -135,7 +129,6 @@ class ClosedChain(Plant):
         if self.tableau is not None:
             self._rk_matrix = np.ascontiguousarray(self.tableau.matrix())
             self._rk_weights = np.ascontiguousarray(self.tableau.b, float)
-        self._closure_rows = np.ascontiguousarray(self.closure_rows, np.int64)
         self._arm_velocities = np.ascontiguousarray(self.arm_velocities, np.int64)
         #: The full state (arms in cascade order, then the object).
         self.q, self.v = pin.neutral(model), np.zeros(model.nv)
@@ -333,8 +326,6 @@ class ClosedChain(Plant):
                              self.settings, np.ascontiguousarray(q, float),
                              np.ascontiguousarray(v, float), np.ascontiguousarray(tau, float),
                              float(h), int(n), self._rk_matrix, self._rk_weights,
-                             self._closure_rows, self._arm_velocities, f.viscous, f.coulomb,
-                             f.velocity_scale, PROJECTION_ITERATIONS, PROJECTION_TOLERANCE,
-                             PROJECTION_MU,
+                             self._arm_velocities, f.viscous, f.coulomb, f.velocity_scale,
                              q_out, v_out, lam)
         return q_out, v_out, lam

@@ -31,7 +31,6 @@ from ..control.compiled import CompiledCascade
 from ..errors import MasterHelperError
 from ..native import _cascade
 from .closed_chain import ClosedChain
-from .integrators import PROJECTION_ITERATIONS, PROJECTION_MU, PROJECTION_TOLERANCE
 from .log import Log, Recorder
 from .plant import JointFriction
 from .reference_source import ArraySource
@@ -112,10 +111,8 @@ def run(sim, src: ArraySource, progress: Callable[[int, int], None] | None = Non
     loop = _cascade.RunLoop(
         ctrl.kernel, route, plant.model, plant.data, plant.constraints, plant.constraint_datas,
         plant.settings, int(plant.object_joint), np.ascontiguousarray(team.rows, np.int64),
-        arrays, rk, A, b, np.ascontiguousarray(plant.closure_rows, np.int64),
-        np.ascontiguousarray(plant.arm_velocities, np.int64), friction.viscous,
-        friction.coulomb, friction.velocity_scale, PROJECTION_ITERATIONS, PROJECTION_TOLERANCE,
-        PROJECTION_MU, h, periods,
+        arrays, rk, A, b, np.ascontiguousarray(plant.arm_velocities, np.int64),
+        friction.viscous, friction.coulomb, friction.velocity_scale, h, periods,
         sim.max_residual, bool(out.squeezed), float(ctrl.squeeze_hold))
     times = ref.times
     k, stop_reason = 0, ""

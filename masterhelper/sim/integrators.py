@@ -10,17 +10,25 @@ explicit Runge–Kutta tableau written in the tangent space at ``q0``
 that the rotations of a free-flyer or planar object keep the tableau's order).
 The step ends at ``q = integrate(q0, h sum_i b_i dq_i)``, ``v = v0 + h sum_i b_i a_i``.
 
-The drift such a step leaves in the loop closures (of the order of the local
-error) is then removed by projecting onto the constraint manifold in the
-kinetic-energy metric (:func:`project`): Gauss–Newton on the closure residual
-``log6(c1Mc2)`` with the constraint Jacobian (``pin.getConstraintsJacobian``),
-then the velocity's component that violates ``J v = 0`` is removed, both by
-solves with Pinocchio's sparse factorization of the KKT matrix. One ``pin.crba``
-in the WORLD convention gives the mass matrix, the kinematics and the joint
-Jacobians that the factorization needs; where the drift is below
-:data:`PROJECTION_TOLERANCE` (every step of the bundled scenarios), the velocity
-is projected with the Jacobian at the unprojected configuration, so that a step
-takes one Jacobian pass instead of two.
+The drift such steps leave in the loop closures (of the order of the local
+error) is removed by projecting onto the constraint manifold in the
+kinetic-energy metric, with no factorization of its own: each
+``pin.constraintDynamics`` call factorizes the KKT matrix
+``[[-mu I, J], [J^T, M]]`` at its configuration (``data.constraint_chol``, ``mu``
+the solver settings'), and the projection solves with the factorization of the
+call just made. A step starts by projecting its velocity onto ``J(q0) v = 0``
+with its first stage's factorization, at ``q0`` itself
+(:func:`project_velocity`): so the first stage's acceleration is the one at the
+velocity before that projection, which differs from the projected one by the
+previous step's velocity drift. It ends with one Gauss–Newton step on the
+closure residual ``log6(c1Mc2)`` with its last stage's factorization
+(:func:`project_position`), whose Jacobian is that of a configuration a fraction
+of the step away: the step contracts the residual by about that fraction times
+``h |v|`` instead of quadratically, from a step's drift (1e-11 m to 1e-14 m at
+1 ms on the bundled scenarios) to round-off, and the next step takes what is left.
+A state between steps is on the closures to round-off in its positions; its
+velocity carries one step's drift off ``J v = 0``, which the next step removes
+first.
 
 These functions are the specification of the compiled step loop
 (``_cascade.rk_substeps``, src/closed_chain.cpp).
@@ -78,29 +86,6 @@ EULER = "euler"
 #: Every ``plant.pinocchio.integrator`` value; the first is the default.
 INTEGRATORS = ("rk3", "rk2", "rk4", EULER)
 DEFAULT_INTEGRATOR = INTEGRATORS[0]
-#: Gauss–Newton iterations of the position projection per step, a fixed number (a
-#: tolerance test on the positions would make the step a discontinuous function of
-#: the state; the one of :data:`PROJECTION_TOLERANCE` moves only the velocity, by
-#: ~tolerance x |v|). It converges quadratically: one takes a step's drift (1e-11
-#: to 1e-14 at 1 ms on the bundled scenarios) to round-off, and a larger gap left
-#: over shrinks again at the next step.
-PROJECTION_ITERATIONS = 1
-#: Largest closure residual (``max |log6(c1Mc2)|`` on the task rows, [m, rad]) at
-#: which the velocity is projected with the constraint Jacobian at the unprojected
-#: configuration. Above it the Jacobian is taken again at the projected one. The
-#: velocity so projected satisfies ``J(q) v = 0`` at the projected ``q`` up to
-#: about ``|r| |v|`` per unit length of the chain (the Jacobian's change over the
-#: correction ``|dq| ~ |r|``): at most ~1e-9 m/s here; the bundled scenarios' drift
-#: per step is 1e-11 (paper_planar) and 1e-14 (ur5_pair_box). The next step's
-#: projection removes what that leaves in the positions (~1e-12 m per ms).
-PROJECTION_TOLERANCE = 1e-9
-#: Regularisation of the projection's KKT factorization: ``J W J^T + mu I`` [1/kg]
-#: (a planar chain's out-of-plane constraint rows are zero: exactly decoupled, they
-#: take no part in the solution). Of a velocity's violation ``J v`` it leaves
-#: ``mu (J W J^T + mu I)^-1 J v``, ~1e-14 of it.
-PROJECTION_MU = 1e-14
-
-
 def residual_rows(rows: np.ndarray, constraints: int) -> np.ndarray:
     """Indices of the task rows of every 6-D constraint in the stacked residual."""
     return np.concatenate([6 * k + np.asarray(rows) for k in range(constraints)])
@@ -143,55 +128,53 @@ def closure_residual(chain) -> np.ndarray:
     return np.concatenate([pin.log6(cd.c1Mc2).vector for cd in chain.constraint_datas])
 
 
-def project(chain, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The state moved onto the constraint manifold, in the kinetic-energy metric.
+def symmetric_mass_matrix(data) -> np.ndarray:
+    """``data.M`` made whole: the dynamics algorithms fill its upper triangle."""
+    M = np.triu(data.M)
+    return M + np.triu(M, 1).T
 
-    With ``W = M(q)^-1`` (M at the unprojected q), J the constraint Jacobian and
-    ``S = J W J^T + mu I`` (``mu =`` :data:`PROJECTION_MU`), positions: Gauss–Newton
-    on ``r(q) = log6(c1Mc2) = 0``: near closure ``dr = -J dq``, so
-    ``q <- integrate(q, W J^T S^-1 r)``, ``PROJECTION_ITERATIONS`` times;
-    velocities: ``v <- v - W J^T S^-1 J v``, the M-closest velocity with
-    ``J v = mu S^-1 J v ~ 0``. J is taken at the projected q; or, where the residual
-    before the last Gauss–Newton step was at most :data:`PROJECTION_TOLERANCE`, at
-    the configuration before it (one Jacobian pass saved; ``J v`` at the projected
-    q is then of the order of ``|r| |v|``). Both are solves with Pinocchio's sparse
-    factorization of the KKT matrix ``[[-mu I, J], [J^T, M]]``
-    (``pin.ConstraintCholeskyDecomposition``): ``[r; 0]`` gives ``(., W J^T S^-1 r)``
-    and ``[0; M v]`` gives ``(., v - W J^T S^-1 J v)``.
+
+def project_velocity(chain, v: np.ndarray) -> np.ndarray:
+    """``v - W J^T S^-1 J v`` (``W = M^-1``, ``S = J W J^T + mu I``): the velocity
+    M-closest to ``v`` with ``J v = mu S^-1 J v ~ 0``, at the configuration of the
+    ``pin.constraintDynamics`` call just made on the chain's data (its M, its
+    factorization ``data.constraint_chol``): one solve of ``[0; M v]``.
 
     Args:
-        chain: The closed chain (its data's placements and constraint datas are
-            left at the result; ``chain.projection_kkt`` is the factorization).
-        q: Full configuration, shape (nq,).
+        chain: The closed chain, right after a ``pin.constraintDynamics`` call.
         v: Full velocity, shape (nv,).
 
     Returns:
-        ``(q, v)``, new arrays.
+        The projected velocity, a new array, shape (nv,).
+    """
+    data = chain.data
+    nc = 6 * len(chain.constraints)
+    rhs = np.concatenate([np.zeros(nc), symmetric_mass_matrix(data) @ v])
+    return data.constraint_chol.solve(rhs)[nc:]
+
+
+def project_position(chain, q: np.ndarray) -> np.ndarray:
+    """One Gauss–Newton step on ``r(q) = log6(c1Mc2) = 0`` in the kinetic-energy
+    metric, ``q <- integrate(q, W J^T S^-1 r)``, with the factorization of the last
+    ``pin.constraintDynamics`` call on the chain's data (``W``, ``J`` at that call's
+    configuration); the data's placements and constraint datas are left at the result.
+
+    Args:
+        chain: The closed chain, after a ``pin.constraintDynamics`` call near ``q``.
+        q: Full configuration, shape (nq,).
+
+    Returns:
+        The corrected configuration, a new array, shape (nq,).
     """
     model, data = chain.model, chain.data
-    constraints, datas, kkt = chain.constraints, chain.constraint_datas, chain.projection_kkt
-    M = pin.crba(model, data, q, pin.Convention.WORLD)  # and the kinematics, data.J at q
+    pin.forwardKinematics(model, data, q)
     r = closure_residual(chain)
-    kkt.compute(model, data, constraints, datas, PROJECTION_MU)
-    nc = r.size
-    zeros_v = np.zeros(model.nv)
-    at_q = True  # whether the data's kinematics (and kkt) are at the current q
-    for it in range(PROJECTION_ITERATIONS):
-        q = pin.integrate(model, q, kkt.solve(np.concatenate([r, zeros_v]))[nc:])
-        at_q = False
-        if (it == PROJECTION_ITERATIONS - 1
-                and np.abs(r[chain.closure_rows]).max() <= PROJECTION_TOLERANCE):
-            break  # the velocity with the Jacobian before this step
-        pin.computeJointJacobians(model, data, q)
-        r = closure_residual(chain)
-        kkt.compute(model, data, constraints, datas, PROJECTION_MU)  # data.M: still M(q0)
-        at_q = True
-    v = kkt.solve(np.concatenate([np.zeros(nc), M @ v]))[nc:]
-    if not at_q:  # the placements and c1Mc2 at the result
-        pin.forwardKinematics(model, data, q)
-        for cm, cd in zip(constraints, datas):
-            cm.calc(model, data, cd)
-    return q, v
+    q = pin.integrate(model, q, data.constraint_chol.solve(
+        np.concatenate([r, np.zeros(model.nv)]))[r.size:])
+    pin.forwardKinematics(model, data, q)  # the placements and c1Mc2 at the result
+    for cm, cd in zip(chain.constraints, chain.constraint_datas):
+        cm.calc(model, data, cd)
+    return q
 
 
 def rk_substeps(chain, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float, n: int,
@@ -210,7 +193,8 @@ def rk_substeps(chain, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float, 
         friction: Joint friction added to the arms' torques at every stage's velocity.
 
     Returns:
-        ``(q, v, lambda_mean)``: the state after them and the mean of ``data.lambda_c``
+        ``(q, v, lambda_mean)``: the state after them (``v`` as the last step leaves
+        it: its projection is the next step's first act) and the mean of ``data.lambda_c``
         over them (each step's stages weighted by ``b``), shape (6 m,): per arm the
         wrench the object applies on the arm at its tool, in T_i.
     """
@@ -242,7 +226,10 @@ def rk_substeps(chain, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float, 
             acc.append(pin.constraintDynamics(model, data, qi, vi, taui, chain.constraints,
                                               chain.constraint_datas, chain.settings).copy())
             lam += b[i] * np.asarray(data.lambda_c)
-            dq.append(vi if i == 0 else pin.dDifference(model, q, qi, pin.ARG1) @ vi)
+            if i == 0:  # the step's velocity onto J(q) v = 0, with this call's factorization
+                v = project_velocity(chain, v)
+            dq.append(v if i == 0 else pin.dDifference(model, q, qi, pin.ARG1) @ vi)
         q_end = pin.integrate(model, q, h * combination(b, dq))
-        q, v = project(chain, q_end, v + h * combination(b, acc))
+        v = v + h * combination(b, acc)
+        q = project_position(chain, q_end)  # with the last stage's factorization
     return q, v, lam / n
