@@ -322,6 +322,9 @@ std::tuple<int, int64_t, double> plan_arm(
 
   VectorXd q_prev = seed, guess(nq), q(nq), v(nv), a(nv), null_rate = VectorXd::Zero(nv);
   VectorXd jump_step(nv), null_step(nv), extrapolation(nv);
+  // Only C++ below (the arrays and the model stay alive in the caller): other
+  // Python threads, e.g. planning the team's other arms, run meanwhile.
+  nb::gil_scoped_release unlocked;
   for (size_t k = 0; k < n; ++k) {
     const double t = times(k);
     guess = q_prev;

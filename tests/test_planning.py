@@ -10,6 +10,7 @@ import pytest
 
 from masterhelper.app import scenario
 from masterhelper.errors import IKError
+from masterhelper.model.team import Team
 from masterhelper.motion import PlanCache, Sinusoid, plan, plan_once
 from masterhelper.motion.planning import arm_key, trajectory_key
 
@@ -92,6 +93,18 @@ def test_out_of_reach_raises_the_same_ik_error(ur5_pair, compiled):
     assert exc.value.residual > 1e-3
     assert str(exc.value).split("residual")[0] == str(ref.value).split("residual")[0]
     assert "tool target" in str(exc.value) and "reach" in str(exc.value)
+
+
+def test_the_arms_planned_side_by_side_equal_each_planned_alone(ur5_pair):
+    """plan() plans a team's arms in threads (the compiled planner releases the GIL
+    over its loop): each arm's reference is, bit for bit, that arm's planned alone."""
+    sc = ur5_pair
+    times = sc.sample_times()[:500]
+    both = plan(sc.team, sc.trajectory, times)
+    for i, (arm, grasp) in enumerate(zip(sc.team.arms, sc.team.grasps)):
+        alone = plan(Team([arm], sc.team.payload, [grasp]), sc.trajectory, times)
+        for x in ("q", "v", "a"):
+            np.testing.assert_array_equal(getattr(both, x)[i], getattr(alone, x)[0])
 
 
 @pytest.mark.parametrize("compiled", [True, False])

@@ -20,9 +20,12 @@ for what it depends on (:func:`arm_key`, :func:`trajectory_key`) and reused.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import contextvars
+import functools
 import hashlib
+import os
 import threading
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
@@ -120,8 +123,9 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
         max_condition: Above this condition number of an arm's task Jacobian its
             rates are damped (:func:`joint_rates`).
         compiled: The path sampled in one batch and each arm's path in one
-            compiled call (src/ik.cpp); False runs the Python below (the path and
-            :func:`solve_ik` per sample), which it equals to round-off and the IK
+            compiled call (src/ik.cpp), the arms side by side in threads (one per
+            core); False runs the Python below (the path and :func:`solve_ik` per
+            sample, arm after arm), which it equals to round-off and the IK
             tolerance.
 
     Returns:
@@ -149,8 +153,8 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
     else:
         poses, twists, accs = samples
         first = poses[0] if len(times) else None
-    qs, vs, as_ = [], [], []
     starts = {}
+    jobs = []  # per arm: (cache key, the planned arrays or a function that plans them)
     for arm, grasp in zip(team.arms, team.grasps):
         seed = arm.ik_seed
         if not arm.ik_seed_given and len(times):  # several starts; the posture follows
@@ -159,21 +163,45 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
         key = (("arm", arm_key(arm, grasp), np.asarray(seed, dtype=float).tobytes(), path_key,
                 settings) if cache is not None else None)
         planned = cache.get(key) if cache is not None else None
-        if planned is None:
-            if compiled:
-                planned = _plan_arm_compiled(arm, grasp, seed, times, samples,
-                                             max_joint_step, posture_gain, max_condition)
-            else:
-                planned = _plan_arm_python(arm, grasp, seed, times, poses, twists, accs,
-                                           max_joint_step, posture_gain, max_condition)
-            if cache is not None:
-                cache.put(key, planned)
+        if planned is None and compiled:
+            planned = functools.partial(_plan_arm_compiled, arm, grasp, seed, times, samples,
+                                        max_joint_step, posture_gain, max_condition)
+        elif planned is None:
+            planned = functools.partial(_plan_arm_python, arm, grasp, seed, times, poses,
+                                        twists, accs, max_joint_step, posture_gain,
+                                        max_condition)
+        jobs.append((key, planned))
+    # The arms' paths are independent: the compiled ones are planned side by side (the
+    # compiled planner releases the GIL); a failure is raised for the first arm in order.
+    if compiled and sum(callable(f) for _, f in jobs) > 1:
+        pending = [_pool().submit(f) if callable(f) else None for _, f in jobs]
+        results = [p.result() if p is not None else f for p, (_, f) in zip(pending, jobs)]
+    else:
+        results = [f() if callable(f) else f for _, f in jobs]
+    qs, vs, as_ = [], [], []
+    for (key, job), planned in zip(jobs, results):
+        if cache is not None and callable(job):
+            cache.put(key, planned)
         Q, V, A = (x.copy() for x in planned)
         qs.append(Q)
         vs.append(V)
         as_.append(A)
     poses = samples.poses() if compiled else [pin.SE3(p) for p in poses]
     return Reference(times, poses, twists.copy(), accs.copy(), qs, vs, as_, starts)
+
+
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    """The threads that plan a team's arms side by side, one per core, made once."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = concurrent.futures.ThreadPoolExecutor(
+                max_workers=os.cpu_count() or 1, thread_name_prefix="masterhelper-plan")
+        return _POOL
 
 
 def _sample(trajectory: Trajectory, times: np.ndarray
