@@ -154,38 +154,36 @@ def plan(team: Team, trajectory: Trajectory, times: np.ndarray, *,
         poses, twists, accs = samples
         first = poses[0] if len(times) else None
     starts = {}
-    jobs = []  # per arm: (cache key, the planned arrays or a function that plans them)
-    for arm, grasp in zip(team.arms, team.grasps):
+    keys, planned, todo = [], [], {}  # todo: arm index -> the call that plans it
+    for i, (arm, grasp) in enumerate(zip(team.arms, team.grasps)):
         seed = arm.ik_seed
         if not arm.ik_seed_given and len(times):  # several starts; the posture follows
             starts[arm.name] = choose_start(arm, first * grasp, float(times[0]))
             seed = starts[arm.name].q
         key = (("arm", arm_key(arm, grasp), np.asarray(seed, dtype=float).tobytes(), path_key,
                 settings) if cache is not None else None)
-        planned = cache.get(key) if cache is not None else None
-        if planned is None and compiled:
-            planned = functools.partial(_plan_arm_compiled, arm, grasp, seed, times, samples,
+        keys.append(key)
+        planned.append(cache.get(key) if cache is not None else None)
+        if planned[-1] is None and compiled:
+            todo[i] = functools.partial(_plan_arm_compiled, arm, grasp, seed, times, samples,
                                         max_joint_step, posture_gain, max_condition)
-        elif planned is None:
-            planned = functools.partial(_plan_arm_python, arm, grasp, seed, times, poses,
+        elif planned[-1] is None:
+            todo[i] = functools.partial(_plan_arm_python, arm, grasp, seed, times, poses,
                                         twists, accs, max_joint_step, posture_gain,
                                         max_condition)
-        jobs.append((key, planned))
     # The arms' paths are independent: the compiled ones are planned side by side (the
     # compiled planner releases the GIL); a failure is raised for the first arm in order.
-    if compiled and sum(callable(f) for _, f in jobs) > 1:
-        pending = [_pool().submit(f) if callable(f) else None for _, f in jobs]
-        results = [p.result() if p is not None else f for p, (_, f) in zip(pending, jobs)]
+    if compiled and len(todo) > 1:
+        running = {i: _pool().submit(f) for i, f in todo.items()}
+        done = {i: r.result() for i, r in running.items()}
     else:
-        results = [f() if callable(f) else f for _, f in jobs]
-    qs, vs, as_ = [], [], []
-    for (key, job), planned in zip(jobs, results):
-        if cache is not None and callable(job):
-            cache.put(key, planned)
-        Q, V, A = (x.copy() for x in planned)
-        qs.append(Q)
-        vs.append(V)
-        as_.append(A)
+        done = {i: f() for i, f in todo.items()}
+    for i, arrays in done.items():
+        planned[i] = arrays
+        if cache is not None:
+            cache.put(keys[i], arrays)
+    # Copies: the cache keeps its own.
+    qs, vs, as_ = ([p[j].copy() for p in planned] for j in range(3))
     poses = samples.poses() if compiled else [pin.SE3(p) for p in poses]
     return Reference(times, poses, twists.copy(), accs.copy(), qs, vs, as_, starts)
 

@@ -24,9 +24,9 @@ def load_share_norms(team: Team, wrenches: np.ndarray) -> tuple[np.ndarray, np.n
     Returns:
         ``(force, torque)``, each of shape ``wrenches.shape[:-2]``.
     """
-    squared = np.square(team.internal_wrench(wrenches))
-    return (np.sqrt(squared[..., team.force_rows].sum(axis=-1)).max(axis=-1),
-            np.sqrt(squared[..., team.torque_rows].sum(axis=-1)).max(axis=-1))
+    internal = team.internal_wrench(wrenches)
+    return (np.linalg.norm(internal[..., team.force_rows], axis=-1).max(axis=-1),
+            np.linalg.norm(internal[..., team.torque_rows], axis=-1).max(axis=-1))
 
 
 #: Each team's virtual linkage, made on first use: a team's grasps are fixed when it
